@@ -13,7 +13,8 @@ import pytest
 from scipy.signal import lfilter
 
 from ground_station.analysis import AnalysisOptions, analyze_series
-from ground_station.analysis.study import (
+from ground_station.cli import main
+from ground_station.studies.multiscale import (
     RunResult,
     StudyConfig,
     calibrate_ki,
@@ -22,7 +23,6 @@ from ground_station.analysis.study import (
     percent_table,
     summarize,
 )
-from ground_station.cli import main
 from shared.records import Record, save_record
 
 KEYS = ("lag", "embedding_dim", "Dc", "Dsigma", "lambda1", "K2_mean", "rms_d", "rms_a", "seconds")
@@ -154,8 +154,8 @@ def test_percent_table_and_most_sensitive():
 
 
 def test_study_json_and_its_rendering(capsys, tmp_path):
-    from ground_station.analysis.study import StudyResult, study_json
     from ground_station.cli.analyze import _render_study, _study_report
+    from ground_station.studies.multiscale import StudyResult, study_json
 
     cfg = StudyConfig(repeats=1)
     runs = [_run(li, s) for li, s in enumerate((1.0, 1.1, 1.3, 1.6))]

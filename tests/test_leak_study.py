@@ -17,7 +17,7 @@ from firmware_sim.plant.config import config_array, load_plant_config
 from firmware_sim.plant.integrator import initial_state, leak_flow_lpm
 from firmware_sim.plant.model import P_1, P_2
 from ground_station.errors import GcsError
-from ground_station.leak_study import (
+from ground_station.studies.leak import (
     AREA_M2,
     LevelSummary,
     RunFeatures,
@@ -246,7 +246,7 @@ def engine_record(profile: int, seed: int, leak_ki: float, duration: float = 6.0
 
 def test_run_features_on_engine_records_use_the_onboard_windows() -> None:
     from firmware_sim.monitor import window_rms
-    from ground_station.leak_study import onboard_windows, run_features
+    from ground_station.studies.leak import onboard_windows, run_features
     from ground_station.wavelets import multilevel_rms
 
     cfg = StudyConfig(levels_lpm=(0.0, 1.94), profiles=(0,), repeats=1, duration=6.0)
@@ -276,7 +276,7 @@ def test_step_study_on_engine_records_finds_d4_falling_with_leakage() -> None:
     """The thesis's finding on the simulated actuator: d4 of the step's e_r falls as the
     seal leaks more (Table 4.6: -13.7/-15.9/-18.6 % on the rig). Which level is the most
     sensitive is the data's choice, and it must be a monotonic one."""
-    from ground_station.leak_study import run_features
+    from ground_station.studies.leak import run_features
 
     cfg = StudyConfig(profiles=(0,), repeats=2, duration=6.0)
     fs = []
@@ -325,7 +325,7 @@ def test_fil_gcs_leak_study_quick_json(fwsim, tmp_path, capsys) -> None:
     import json
 
     from ground_station.cli import main
-    from ground_station.leak_study import build_specs
+    from ground_station.studies.leak import build_specs
 
     out = tmp_path / "report"
     rc = main(["leak-study", "--quick", "--json", "--apply", "--out", str(out),
@@ -372,8 +372,8 @@ def test_fil_gcs_leak_study_quick_json(fwsim, tmp_path, capsys) -> None:
 @pytest.mark.fil
 @pytest.mark.slow
 def test_fil_study_shared_over_two_vehicles_restores_params(fwsim_factory) -> None:
-    from ground_station.leak_study import run_study
     from ground_station.link import connect
+    from ground_station.studies.leak import run_study
 
     h1, h2 = fwsim_factory(sysid=1), fwsim_factory(sysid=2)
     with connect(connect=[h1.endpoint, h2.endpoint]) as lk:
@@ -444,8 +444,8 @@ def test_cli_rejects_unparsable_levels(capsys) -> None:
 
 @pytest.mark.fil
 def test_fil_a_failed_run_names_itself_and_params_are_restored(fwsim) -> None:
-    from ground_station.leak_study import run_study
     from ground_station.link import connect
+    from ground_station.studies.leak import run_study
 
     with connect(connect=[fwsim.endpoint]) as lk:
         v = lk.vehicle(1)

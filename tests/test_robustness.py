@@ -16,7 +16,7 @@ from scipy import signal
 
 from ground_station.errors import GcsError
 from ground_station.metrics import settling_time
-from ground_station.robustness import (
+from ground_station.studies.robustness import (
     CASES,
     CONTROLLERS,
     QUICK_CASES,
@@ -335,7 +335,7 @@ def test_fil_gcs_embedded_robustness_quick_json(tmp_path):
 @pytest.mark.fil
 def test_fil_refused_parameter_and_safety_abort_become_failed_runs(fwsim):
     from ground_station.link import connect
-    from ground_station.robustness import run_matrix
+    from ground_station.studies.robustness import run_matrix
 
     with connect(connect=[fwsim.endpoint]) as lk:
         v = lk.vehicle(1)
@@ -415,7 +415,7 @@ def test_fil_a_firmware_that_dies_is_dropped_and_its_runs_go_to_the_other(fwsim_
     import threading
 
     from ground_station.link import connect
-    from ground_station.robustness import run_matrix
+    from ground_station.studies.robustness import run_matrix
 
     h1, h2 = fwsim_factory(sysid=1), fwsim_factory(sysid=2)
     killed: list[int] = []
@@ -444,7 +444,7 @@ def test_fil_a_firmware_that_dies_is_dropped_and_its_runs_go_to_the_other(fwsim_
 def test_public_functions_document_their_parameters():
     from docstring_checks import public_functions, undocumented
 
-    from ground_station import robustness
+    from ground_station.studies import robustness
 
     for obj in public_functions(robustness):
         assert undocumented(obj) == [], obj.__name__

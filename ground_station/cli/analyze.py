@@ -291,7 +291,7 @@ def _study_report(res: Any, data: dict[str, Any], out: str) -> str:
 def _study_config(args: argparse.Namespace) -> Any:
     import dataclasses
 
-    from ground_station.analysis.study import StudyConfig
+    from ground_station.studies.multiscale import StudyConfig
 
     cfg = StudyConfig.quick() if args.quick else StudyConfig()
     over = {name: getattr(args, name) for name in ("repeats", "duration", "profile", "amplitude")
@@ -312,7 +312,7 @@ def run(args: argparse.Namespace) -> int:
     if args.study:
         if args.source is not None:
             raise GcsError(f"--study takes no FILE or RECORD, got {args.source!r}")
-        from ground_station.analysis.study import run_study, study_json
+        from ground_station.studies.multiscale import run_study, study_json
 
         cfg = _study_config(args)
         with common.open_link(args) as link:

@@ -4,7 +4,7 @@ Healthy plus leakage levels x repeats on every connected firmware (shared out
 when several are connected), the RMS of d1..d5 per level with the thesis's
 figures beside, the most sensitive level, the on-board monitor's detection
 rate, time to alarm, false alarms per hour and ROC over LKM_THR, a report with
-PNG plots under ``--out``. The maths live in :mod:`ground_station.leak_study`.
+PNG plots under ``--out``. The maths live in :mod:`ground_station.studies.leak`.
 """
 
 from __future__ import annotations
@@ -80,7 +80,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace) -> Any:
     """The StudyConfig the options ask for (``--quick`` first, then explicit options)."""
-    from ground_station.leak_study import StudyConfig, quick_config
+    from ground_station.studies.leak import StudyConfig, quick_config
 
     overrides: dict[str, Any] = {}
     for opt, name in [
@@ -113,7 +113,7 @@ def render(data: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from ground_station.leak_study import THESIS_DELTA_D4, THESIS_LEVELS_LPM
+    from ground_station.studies.leak import THESIS_DELTA_D4, THESIS_LEVELS_LPM
 
     con = Console()
     for prof, levels in data["by_profile"].items():
@@ -156,7 +156,7 @@ def render(data: dict[str, Any]) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the study and print / write its results."""
     from ground_station.cli import common
-    from ground_station.leak_study import run_study, study_json, write_report
+    from ground_station.studies.leak import run_study, study_json, write_report
 
     cfg = config_from_args(args)
     if args.threshold is not None and not (math.isfinite(args.threshold) and args.threshold > 0):

@@ -1,6 +1,6 @@
 """``gcs robustness``: the chapter-5 matrix, FOPID against QFT and PID, through the link.
 
-The matrix, the analysis and the report live in :mod:`ground_station.robustness`;
+The matrix, the analysis and the report live in :mod:`ground_station.studies.robustness`;
 this module only parses options, opens the link, runs the matrix over every
 connected firmware (one thread per vehicle) with a progress bar, and prints the
 result (``--json``: ``runs[]``, ``summary`` per controller, ``verdicts[]``).
@@ -13,9 +13,9 @@ import threading
 import time
 from typing import Any
 
-from ground_station import robustness as rb
 from ground_station.cli import common
 from ground_station.errors import GcsError
+from ground_station.studies import robustness as rb
 
 __all__ = ["add_parser", "run"]
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pywt
 
-from firmware_sim.monitor import monitor_init, monitor_run
+from firmware_sim.leak_monitor import monitor_init, monitor_run
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _figures import best_seconds, report, with_units  # noqa: E402  (bench/ is not a package)

@@ -52,7 +52,7 @@ from firmware_sim.control.fixedpoint import (
     quantize_gain,
     sat_add,
 )
-from firmware_sim.monitor import monitor_init, monitor_rms, monitor_step
+from firmware_sim.leak_monitor import monitor_init, monitor_rms, monitor_step
 from firmware_sim.plant import (
     TICK,
     config_array,

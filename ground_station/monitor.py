@@ -504,7 +504,7 @@ class MonitorModel:
             return
         lower = text.lower()
         # The on-board monitor's events read "LKM ALARM leakage suspected: ..." and
-        # "LKM alarm cleared: ..." (firmware_sim.monitor.LeakMonitor).
+        # "LKM alarm cleared: ..." (firmware_sim.leak_monitor.LeakMonitor).
         if "alarm" in lower and ("lkm" in lower or "leak" in lower):
             v.alarm = "clear" not in lower
         if "failsafe" in lower:

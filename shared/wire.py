@@ -58,6 +58,7 @@ __all__ = [
     "param_to_wire",
     "param_from_wire",
     "STATE_CHANGING_MSGIDS",
+    "LOG_DATA_LEN",
 ]
 
 FW_COMPID = 1
@@ -89,6 +90,9 @@ STATE_CHANGING_MSGIDS = frozenset(
         mavlink.MAVLINK_MSG_ID_SETUP_SIGNING,
     }
 )
+
+#: payload bytes of one LOG_DATA message (its ``data`` field is uint8_t[90])
+LOG_DATA_LEN = 90
 
 KEY_ALL_OUT = "fwsim/*/mavlink/out"
 KEY_ALL_ALIVE = "fwsim/*/alive"

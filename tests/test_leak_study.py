@@ -245,7 +245,7 @@ def engine_record(profile: int, seed: int, leak_ki: float, duration: float = 6.0
 
 
 def test_run_features_on_engine_records_use_the_onboard_windows() -> None:
-    from firmware_sim.monitor import window_rms
+    from firmware_sim.leak_monitor import window_rms
     from ground_station.studies.leak import onboard_windows, run_features
     from ground_station.wavelets import multilevel_rms
 

@@ -23,8 +23,8 @@ Detection (beyond the thesis)
     ``leak_t0`` mid-run. Each record's window values are the firmware's own
     (``meta["monitor"]``, what it sent as ``LEAK_D4``), or, when absent, the
     very kernel it runs replayed on ``e_r``
-    (:func:`firmware_sim.monitor.window_rms`, the same numbers bit for bit);
-    they are fed to :class:`firmware_sim.monitor.LeakMonitor`: a baseline
+    (:func:`firmware_sim.leak_monitor.window_rms`, the same numbers bit for bit);
+    they are fed to :class:`firmware_sim.leak_monitor.LeakMonitor`: a baseline
     captured over the first windows after the start-up window, then the alarm
     with hysteresis. For a grid of thresholds (``LKM_THR``) this gives per
     level the detection rate and mean time to alarm after the onset, and the

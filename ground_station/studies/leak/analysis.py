@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from firmware_sim.monitor import window_rms
+from firmware_sim.leak_monitor import window_rms
 from ground_station.errors import GcsError
 from ground_station.studies.leak.config import AREA_M2, N_DETAIL, RunSpec, StudyConfig
 from ground_station.wavelets import multilevel_rms, percent_change

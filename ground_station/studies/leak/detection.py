@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from firmware_sim.monitor import LeakMonitor
+from firmware_sim.leak_monitor import LeakMonitor
 from ground_station.errors import GcsError
 from ground_station.studies.leak.analysis import RunFeatures
 from ground_station.studies.leak.config import StudyConfig

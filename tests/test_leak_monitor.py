@@ -1,6 +1,6 @@
 """The on-board d4 monitor against PyWavelets, and its baseline/alarm logic.
 
-Reference boundary handling (see firmware_sim/monitor.py): the streaming bank
+Reference boundary handling (see firmware_sim/leak_monitor.py): the streaming bank
 runs on across windows, so for a window ending at sample ``t`` the reference
 is ``pywt.wavedec`` of the window *with its lead-in* (samples before the
 window, at least the level-L filter support, starting on a multiple of 2**L so
@@ -21,7 +21,7 @@ import pywt
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_sim.monitor import (
+from firmware_sim.leak_monitor import (
     LeakMonitor,
     monitor_init,
     monitor_rms,

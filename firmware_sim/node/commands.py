@@ -1,0 +1,149 @@
+"""COMMAND_LONG -> COMMAND_ACK: dispatch, resend detection, the small commands."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from shared import wire
+from shared.transport import Transport
+from shared.wire import mavlink
+
+
+@dataclass
+class _LastCommand:
+    key: tuple
+    ack: tuple | None = None  # (result, progress, result_param2) once final
+
+
+def _canon(x: float) -> float | str:
+    return "nan" if isinstance(x, float) and math.isnan(x) else x
+
+
+class CommandProtocol:
+    """COMMAND_LONG -> COMMAND_ACK: dispatch, resend detection, the small commands."""
+
+    # commands
+    def _on_command_long(self, msg, via, now) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                  msg.param7)
+        target = (msg.get_srcSystem(), msg.get_srcComponent())
+        key = (msg.command, target, tuple(_canon(p) for p in params))
+        last = self.last_command
+        if msg.confirmation > 0 and last is not None and last.key == key:
+            # a resend of the command we already took: answer its state, do not redo it
+            if last.ack is not None:
+                self._ack(msg.command, last.ack[0], via, last.ack[1], last.ack[2], target)
+            elif self.run is not None:
+                self._ack(msg.command, mavlink.MAV_RESULT_IN_PROGRESS, via,
+                          max(self.run.last_progress_pct, 0), self.run.record_id, target)
+            elif self.pending is not None:
+                self._ack(msg.command, mavlink.MAV_RESULT_IN_PROGRESS, via, 0,
+                          self.pending.record_id, target)
+            return
+        self.last_command = _LastCommand(key)
+        method = COMMAND_METHODS.get(msg.command)
+        if method is None:
+            self._final_ack(msg.command, mavlink.MAV_RESULT_UNSUPPORTED, via, target)
+            return
+        try:
+            getattr(self, method)(msg.command, params, via, target)
+        except (ValueError, OverflowError, TypeError) as exc:
+            # e.g. int(NaN) of a message id: a bad argument, answered, never a crash
+            self._deny(msg.command, f"bad args: {exc}", via, target)
+
+    def _final_ack(self, command: int, result: int, via: Transport | None,
+                   target: tuple[int, int], param2: int = 0, progress: int = 0) -> None:
+        if self.last_command is not None and self.last_command.key[0] == command \
+                and self.last_command.ack is None:
+            self.last_command.ack = (result, progress, param2)
+        self._ack(command, result, via, progress, param2, target)
+
+    def _deny(self, command: int, reason: str, via, target, result=None, param2: int = 0) -> None:
+        name = _COMMAND_NAMES.get(command, str(command))
+        self.statustext(f"{name} denied: {reason}", mavlink.MAV_SEVERITY_WARNING, via)
+        self._final_ack(command, mavlink.MAV_RESULT_DENIED if result is None else result, via,
+                        target, param2)
+
+    def _cmd_abort(self, command, p, via, target) -> None:
+        if self.run is not None:
+            self.run.abort_request = "aborted by ground station"
+        if self.pending is not None:
+            self.pending.abort = "aborted by ground station"
+        self._final_ack(command, mavlink.MAV_RESULT_ACCEPTED, via, target)
+
+    def _cmd_leak_monitor(self, command, p, via, target) -> None:
+        action = p[0]
+        if action == 0:
+            events = self._monitor.reset()
+        elif action == 1:
+            events = self._monitor.capture()
+        else:
+            self._deny(command, f"p1 must be 0 (reset) or 1 (capture), got {action:g}", via,
+                       target)
+            return
+        self._monitor_events(events)
+        self._final_ack(command, mavlink.MAV_RESULT_ACCEPTED, via, target)
+
+    def _cmd_message_interval(self, command, p, via, target) -> None:
+        msg_id, interval_us = int(p[0]), p[1]
+        off = interval_us < 0
+        seconds = None if off else (None if interval_us == 0 else interval_us * 1e-6)
+        if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            self.tasks.set_period("heartbeat", None if off else (seconds or 1.0))
+        elif msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
+            self.tasks.set_period("sys_status", None if off else (seconds or 1.0))
+        elif msg_id == mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY:
+            self.streams.samples = not off
+        elif msg_id == mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
+            self.streams.monitor = not off
+        else:
+            self._deny(command, f"no interval control for message id {msg_id}", via, target,
+                       mavlink.MAV_RESULT_UNSUPPORTED)
+            return
+        self._final_ack(command, mavlink.MAV_RESULT_ACCEPTED, via, target)
+
+    def _cmd_request_message(self, command, p, via, target) -> None:
+        msg_id = int(p[0])
+        senders = {
+            mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._send_autopilot_version,
+            mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._send_heartbeat,
+            mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._send_sys_status,
+        }
+        sender = senders.get(msg_id)
+        if sender is None:
+            self._deny(command, f"cannot send message id {msg_id} on request", via, target,
+                       mavlink.MAV_RESULT_UNSUPPORTED)
+            return
+        self._final_ack(command, mavlink.MAV_RESULT_ACCEPTED, via, target)
+        sender(via)
+
+    def _cmd_capabilities(self, command, p, via, target) -> None:
+        self._final_ack(command, mavlink.MAV_RESULT_ACCEPTED, via, target)
+        self._send_autopilot_version(via)
+
+    def _on_command_int(self, msg, via, now) -> None:
+        """Commands are taken as COMMAND_LONG only (their params are plain floats here)."""
+        self._ack(msg.command, mavlink.MAV_RESULT_UNSUPPORTED, via, 0, 0,
+                  (msg.get_srcSystem(), msg.get_srcComponent()))
+
+
+#: command id -> the handler method's name (each protocol class brings its own)
+COMMAND_METHODS: dict[int, str] = {
+    wire.CMD_RUN_EXPERIMENT: "_cmd_run",
+    wire.CMD_ABORT_EXPERIMENT: "_cmd_abort",
+    wire.CMD_LEAK_MONITOR: "_cmd_leak_monitor",
+    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: "_cmd_message_interval",
+    mavlink.MAV_CMD_REQUEST_MESSAGE: "_cmd_request_message",
+    mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: "_cmd_capabilities",
+    mavlink.MAV_CMD_PREFLIGHT_STORAGE: "_cmd_storage",
+}
+_COMMAND_NAMES = {
+    wire.CMD_RUN_EXPERIMENT: "RUN_EXPERIMENT",
+    wire.CMD_ABORT_EXPERIMENT: "ABORT_EXPERIMENT",
+    wire.CMD_LEAK_MONITOR: "LEAK_MONITOR",
+    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: "SET_MESSAGE_INTERVAL",
+    mavlink.MAV_CMD_REQUEST_MESSAGE: "REQUEST_MESSAGE",
+    mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: "REQUEST_AUTOPILOT_CAPABILITIES",
+    mavlink.MAV_CMD_PREFLIGHT_STORAGE: "PREFLIGHT_STORAGE",
+}

@@ -1,0 +1,354 @@
+"""The firmware node: transports, dispatch, heartbeat, SYS_STATUS, failsafe.
+
+:class:`Node` joins the protocol classes (parameters, commands, logs, experiments)
+over one state; this module holds what they share: the transports and the output
+queue, frame dispatch (signing checks, target check), and the slow tasks.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from firmware_sim.node.commands import CommandProtocol, _LastCommand
+from firmware_sim.node.experiments import ExperimentControl, ExperimentRun, _PendingRun
+from firmware_sim.node.logs import LogProtocol
+from firmware_sim.node.params_server import ParamProtocol
+from firmware_sim.node.tasks import Task, TaskTable
+from firmware_sim.params import ParamStore
+from firmware_sim.storage import StateDir
+from shared import wire
+from shared.signing import (
+    SIG_OK,
+    SignatureChecker,
+    enable_signing,
+    refusal_text,
+    signing_timestamp,
+)
+from shared.transport import Transport
+from shared.wire import mavlink
+
+# SYS_STATUS sensor bits. Present = enabled: only what this firmware has, the valve
+# output and the record store (there is no RC receiver, fence, GPS...). Health is
+# MAVLink's "no fault" flag, so it is set for every bit, present or not, and only a fault
+# clears one: ground stations start from "healthy" and announce a bit that drops
+# (MAVProxy's fence module said "fence breach" for the absent fence's clear bit).
+SYS_STATUS_PRESENT = mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_LOGGING
+SYS_STATUS_NO_FAULT = sum(
+    bit for bit in mavlink.enums["MAV_SYS_STATUS_SENSOR"]
+    if bit < mavlink.MAV_SYS_STATUS_EXTENSION_USED  # a flag for the extended field, not a bit
+)
+
+FIRMWARE_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0 official
+
+
+@dataclass
+class _Streams:
+    """Telemetry switched by SET_MESSAGE_INTERVAL: full-rate samples, monitor values."""
+
+    samples: bool = False
+    monitor: bool = True
+
+
+class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
+    """One firmware's protocol state.
+
+    Parameters
+    ----------
+    sysid : int
+        MAVLink system id (1..250).
+    state : StateDir
+        Where parameters and records persist.
+    clock : {"lockstep", "realtime"}
+        Only reported (SYS_STATUS, STATUSTEXT) and used for time scaling here.
+    key : bytes or None
+        Signing key; None = signing off.
+    log : callable
+        ``log(str)`` for diagnostics on stderr.
+    """
+
+    def __init__(
+        self,
+        sysid: int,
+        state: StateDir,
+        *,
+        clock: str = "lockstep",
+        key: bytes | None = None,
+        log: Callable[[str], None] | None = None,
+        engine_ready: threading.Event | None = None,
+    ) -> None:
+        if clock not in ("lockstep", "realtime"):
+            raise ValueError(f"clock must be 'lockstep' or 'realtime', got {clock!r}")
+        self.sysid = int(wire.key_in(sysid).split("/")[1])
+        self.state = state
+        self.clock = clock
+        self.log = log or (lambda s: None)
+        self.mav = wire.new_mav(self.sysid, wire.FW_COMPID)
+        self.key = key
+        self.checker = SignatureChecker(key) if key else None
+        if key:
+            enable_signing(self.mav, key)
+        try:
+            saved = state.load_params()
+        except ValueError as exc:
+            self.log(f"parameter store unreadable, using defaults: {exc}")
+            saved = {}
+        self.params = ParamStore(saved)
+        for msg in self.params.ignored:
+            self.log(f"ignored saved parameter: {msg}")
+        self.transports: list[Transport] = []
+        self._readers: dict[int, wire.FrameReader] = {}
+        self.inbox: queue.SimpleQueue[tuple[bytes, Transport]] = queue.SimpleQueue()
+        self.wakeup = threading.Event()
+        self._out: dict[int, list[bytes]] = {}
+        self.streams = _Streams()
+        #: the slow tasks (wall clock): heartbeat and SYS_STATUS at the rates
+        #: SET_MESSAGE_INTERVAL sets, the failsafe check at 10 Hz
+        self.tasks = TaskTable([
+            Task("heartbeat", 1.0, lambda now: self._send_heartbeat(), budget_us=500.0),
+            Task("sys_status", 1.0, lambda now: self._send_sys_status(), budget_us=500.0),
+            Task("failsafe", 0.1, self._check_failsafe, budget_us=200.0),
+        ])
+        self.run: ExperimentRun | None = None
+        #: set once the compiled engine is loaded (fwsim loads it in the background):
+        #: until then a RUN_EXPERIMENT waits as a pending run, answered IN_PROGRESS 0 %,
+        #: so the loop never blocks on a compile and keeps answering the link
+        if engine_ready is None:
+            engine_ready = threading.Event()
+            engine_ready.set()
+        self.engine_ready = engine_ready
+        self.pending: _PendingRun | None = None
+        self.last_command: _LastCommand | None = None
+        self.last_gcs_heartbeat: float | None = None
+        self.failsafe = False
+        self.counters = {
+            "frames_in": 0,
+            "bad_frames": 0,
+            "unsigned_refused": 0,
+            "badsig_refused": 0,
+            "replay_refused": 0,
+            "statustext": 0,
+            "records": len(state.record_ids()),
+        }
+        self._log_cache: tuple[int, bytes] | None = None
+        self._refusal_due: dict[tuple, float] = {}
+        self._boot = time.monotonic()
+        self._monitor = None
+        self._monitor_base_applied = 0.0
+        self._new_monitor()
+
+    # --- transports and output -------------------------------------------------
+    def add_transport(self, via: Transport) -> None:
+        """Attach a transport: its bytes go to :attr:`inbox`; broadcasts reach it."""
+        self.transports.append(via)
+        self._readers[id(via)] = wire.FrameReader(wire.new_mav(self.sysid, wire.FW_COMPID))
+
+        def on_data(data: bytes, _sysid: int | None, _via: Transport = via) -> None:
+            self.inbox.put((data, _via))
+            self.wakeup.set()
+
+        via.set_receiver(on_data)
+
+    def send(self, msg, to: Transport | None = None) -> None:
+        """Queue a message for one transport (``to``) or all of them."""
+        if self.key is not None:
+            # signing timestamps follow the wall clock (a restarted firmware stays fresh)
+            self.mav.signing.timestamp = max(self.mav.signing.timestamp, signing_timestamp())
+        frame = msg.pack(self.mav)
+        for via in [to] if to is not None else self.transports:
+            self._out.setdefault(id(via), []).append(frame)
+
+    def flush(self) -> None:
+        """Send everything queued, one payload per transport."""
+        if not self._out:
+            return
+        out, self._out = self._out, {}
+        for via in self.transports:
+            frames = out.get(id(via))
+            if frames:
+                try:
+                    via.send(b"".join(frames))
+                except Exception as exc:  # a dead peer must not stop the firmware
+                    self.log(f"send on {via.name} failed: {exc}")
+
+    def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO,
+                   to: Transport | None = None) -> None:
+        """STATUSTEXT (split into 50-byte chunks with an id when longer)."""
+        self.counters["statustext"] += 1
+        raw = text.encode("utf-8", errors="replace")
+        if len(raw) <= 50:
+            self.send(self.mav.statustext_encode(severity, raw), to)
+            return
+        text_id = (self.counters["statustext"] & 0xFFFF) or 1
+        chunks = [raw[i : i + 50] for i in range(0, len(raw), 50)]
+        if len(chunks[-1]) == 50:
+            chunks.append(b"")  # a chunk shorter than 50 bytes ends the text
+        for seq, chunk in enumerate(chunks):
+            self.send(self.mav.statustext_encode(severity, chunk, text_id, seq), to)
+
+    # --- main entry points ---------------------------------------------------------
+    def service(self, now: float | None = None) -> None:
+        """Handle every queued incoming frame, then the slow tasks."""
+        now = time.monotonic() if now is None else now
+        while True:
+            try:
+                data, via = self.inbox.get_nowait()
+            except queue.Empty:
+                break
+            reader = self._readers[id(via)]
+            bad_before = reader.bad
+            for frame, msg in reader.feed(data, whole=getattr(via, "whole_payloads", True)):
+                self.counters["frames_in"] += 1
+                try:
+                    self._handle_frame(frame, msg, via, now)
+                except Exception as exc:  # the firmware never crashes on input
+                    self.counters["bad_frames"] += 1
+                    self.log(f"error handling {msg.get_type()}: {exc!r}")
+            self.counters["bad_frames"] += reader.bad - bad_before
+        self.tasks.run_due(now)
+
+    # --- helpers for sending state -------------------------------------------------
+    def _system_status(self) -> int:
+        if self.failsafe:
+            return mavlink.MAV_STATE_CRITICAL
+        return mavlink.MAV_STATE_ACTIVE if self.run else mavlink.MAV_STATE_STANDBY
+
+    def _send_heartbeat(self, to: Transport | None = None) -> None:
+        custom = int(self.params["CTL_MODE"]) & 0xFF
+        mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.run:
+            mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        self.send(
+            self.mav.heartbeat_encode(
+                mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_GENERIC, mode, custom,
+                self._system_status(),
+            ),
+            to,
+        )
+
+    def _send_sys_status(self, to: Transport | None = None) -> None:
+        # the failsafe holds the valve at 0 V: the outputs are no longer the controller's
+        faults = mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS if self.failsafe else 0
+        health = SYS_STATUS_NO_FAULT & ~faults
+        errors = (
+            self.counters["bad_frames"]
+            + self.counters["unsigned_refused"]
+            + self.counters["badsig_refused"]
+            + self.counters["replay_refused"]
+        )
+        self.send(
+            self.mav.sys_status_encode(
+                SYS_STATUS_PRESENT, SYS_STATUS_PRESENT, health, 0, 0, -1, -1, 0,
+                min(errors, 0xFFFF), self.counters["unsigned_refused"] & 0xFFFF,
+                self.counters["badsig_refused"] & 0xFFFF,
+                self.counters["replay_refused"] & 0xFFFF, self.counters["records"] & 0xFFFF,
+            ),
+            to,
+        )
+
+    def _send_autopilot_version(self, to: Transport | None) -> None:
+        caps = (
+            mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        )
+        self.send(
+            self.mav.autopilot_version_encode(
+                caps, FIRMWARE_VERSION, 0, 0, 1, b"\0" * 8, b"\0" * 8, b"\0" * 8, 0, 0,
+                self.sysid,
+            ),
+            to,
+        )
+
+    def _ack(self, command: int, result: int, to: Transport | None, progress: int = 0,
+             param2: int = 0, target: tuple[int, int] = (0, 0)) -> None:
+        self.send(
+            self.mav.command_ack_encode(command, result, progress, param2, target[0], target[1]),
+            to,
+        )
+
+    # --- incoming ----------------------------------------------------------------
+    def _for_us(self, target_system: int) -> bool:
+        return target_system in (0, self.sysid)
+
+    def _handle_frame(self, frame: bytes, msg, via: Transport, now: float) -> None:
+        mtype = msg.get_type()
+        msgid = wire.frame_msgid(frame)
+        if self.checker is not None and msgid in wire.STATE_CHANGING_MSGIDS:
+            verdict = self.checker.check(frame)
+            if verdict != SIG_OK:
+                name = {"unsigned": "unsigned_refused", "bad": "badsig_refused",
+                        "replay": "replay_refused"}[verdict]
+                self.counters[name] += 1
+                # say so, but at most one STATUSTEXT per (verdict, message) a second:
+                # a flood of forged frames must not become a flood of answers
+                slot = ("refused", verdict, mtype)
+                if now >= self._refusal_due.get(slot, 0.0):
+                    self._refusal_due[slot] = now + 1.0
+                    self.statustext(refusal_text(verdict, mtype),
+                                    mavlink.MAV_SEVERITY_WARNING, via)
+                return
+        if msgid in wire.STATE_CHANGING_MSGIDS and self.last_gcs_heartbeat is not None:
+            # a command or a set (authenticated, when signing is on) is as good a sign
+            # of a live ground station as its heartbeat: a command that arrives just
+            # before the first heartbeat of a new gcs session clears the failsafe first
+            self._gcs_alive(now)
+        handler = getattr(self, f"_on_{mtype.lower()}", None)
+        # every addressed message we handle must be for us or broadcast (0): checked once here
+        if handler is not None and self._for_us(getattr(msg, "target_system", 0)):
+            handler(msg, via, now)
+
+    def _on_heartbeat(self, msg, via: Transport, now: float) -> None:
+        if msg.get_srcSystem() == self.sysid or msg.type != mavlink.MAV_TYPE_GCS:
+            return
+        self._gcs_alive(now)
+
+    def _gcs_alive(self, now: float) -> None:
+        self.last_gcs_heartbeat = now
+        if self.failsafe:
+            self.failsafe = False
+            self.statustext("FAILSAFE cleared: ground-station link back",
+                            mavlink.MAV_SEVERITY_NOTICE)
+
+    def _check_failsafe(self, now: float) -> None:
+        tout = float(self.params["FS_GCS_TOUT"])
+        if tout <= 0 or self.failsafe or self.last_gcs_heartbeat is None:
+            return
+        if now - self.last_gcs_heartbeat > tout:
+            self.failsafe = True
+            self.statustext(
+                f"FAILSAFE: no GCS heartbeat for {tout:g} s, valve hold",
+                mavlink.MAV_SEVERITY_CRITICAL,
+            )
+            if self.run is not None:
+                self.run.abort_request = "failsafe: ground-station heartbeat lost"
+            if self.pending is not None:
+                self.pending.abort = "failsafe: ground-station heartbeat lost"
+
+    def _on_mission_request_list(self, msg, via, now) -> None:
+        """No missions on an actuator: say so at once (QGroundControl asks on connect)."""
+        self.send(self.mav.mission_count_encode(
+            msg.get_srcSystem(), msg.get_srcComponent(), 0, getattr(msg, "mission_type", 0)), via)
+
+    def _on_file_transfer_protocol(self, msg, via, now) -> None:
+        """No MAVLink FTP here: NAK every request (UnknownCommand) so that ground
+        stations that try FTP first (MAVProxy's param fetch) fall back to the
+        parameter protocol at once instead of timing out."""
+        req = bytes(msg.payload)
+        if len(req) < 12:
+            return
+        opcode = req[3]
+        if opcode in (128, 129):  # an ACK/NAK: nothing to answer
+            return
+        ftp_unknown_command = 7
+        nak = bytearray(251)
+        nak[0:2] = req[0:2]  # seq: echo (the client matches the reply by it)
+        nak[2] = req[2]  # session
+        nak[3] = 129  # NAK
+        nak[4] = 1  # size: one error byte
+        nak[5] = opcode  # req_opcode
+        nak[12] = ftp_unknown_command
+        self.send(self.mav.file_transfer_protocol_encode(
+            0, msg.get_srcSystem(), msg.get_srcComponent(), list(nak)), via)

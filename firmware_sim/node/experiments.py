@@ -1,0 +1,233 @@
+"""An experiment's life on the firmware: start, progress, telemetry, monitor, record."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from firmware_sim.node.run_setup import run_args, setup_from_params
+from shared import wire
+from shared.records import Record, encode_record
+from shared.transport import Transport
+from shared.wire import mavlink
+
+
+@dataclass
+class ExperimentRun:
+    """A running experiment as the node sees it."""
+
+    record_id: int
+    experiment: Any  # firmware_sim.engine.Experiment
+    meta: dict
+    command_key: tuple
+    reply_to: Transport | None
+    started_wall: float
+    sent_ticks: int = 0
+    last_progress_pct: int = -1
+    last_progress_wall: float = 0.0
+    monitor_seen: int = 0
+    abort_request: str | None = None
+
+
+@dataclass
+class _PendingRun:
+    """A RUN_EXPERIMENT accepted while the compiled engine is still loading."""
+
+    command: int
+    params: tuple
+    reply_to: Transport
+    target: tuple[int, int]
+    key: tuple
+    record_id: int
+    last_keepalive: float
+    abort: str | None = None
+
+
+class ExperimentControl:
+    """An experiment's life on the firmware: start, progress, telemetry, monitor, record."""
+
+    def _cmd_run(self, command, p, via, target) -> None:
+        if self.run is not None or self.pending is not None:
+            rid = self.run.record_id if self.run is not None else self.pending.record_id
+            self._deny(command, f"busy: record {rid} running", via, target)
+            return
+        if self.failsafe:
+            self._deny(command, "failsafe active (no GCS heartbeat)", via, target)
+            return
+        try:
+            run_args(p)
+        except ValueError as exc:
+            self._deny(command, f"bad args: {exc}", via, target)
+            return
+        record_id = self.state.next_record_id()
+        if not self.engine_ready.is_set():
+            self.pending = _PendingRun(command, p, via, target, self.last_command.key, record_id,
+                                       time.monotonic())
+            self._ack(command, mavlink.MAV_RESULT_IN_PROGRESS, via, 0, record_id, target)
+            return
+        self._start_run(command, p, via, target, self.last_command.key, record_id, False)
+
+    def poll_pending(self, now: float) -> None:
+        """Start a pending run once the engine is loaded (keep-alive acks meanwhile)."""
+        pr = self.pending
+        if pr is None:
+            return
+        if pr.abort is not None:
+            self.pending = None
+            self.statustext(f"RUN_EXPERIMENT failed: {pr.abort} (before it started)",
+                            mavlink.MAV_SEVERITY_ERROR)
+            if self.last_command is not None and self.last_command.key == pr.key:
+                self.last_command.ack = (mavlink.MAV_RESULT_FAILED, 0, pr.record_id)
+            self._ack(pr.command, mavlink.MAV_RESULT_FAILED, pr.reply_to, 0, pr.record_id,
+                      pr.target)
+        elif self.engine_ready.is_set():
+            self.pending = None
+            self._start_run(pr.command, pr.params, pr.reply_to, pr.target, pr.key,
+                            pr.record_id, True)
+        elif now - pr.last_keepalive > 0.5:
+            pr.last_keepalive = now
+            self._ack(pr.command, mavlink.MAV_RESULT_IN_PROGRESS, pr.reply_to, 0,
+                      pr.record_id, pr.target)
+
+    def _start_run(self, command, p, via, target, key, record_id: int, acked: bool) -> None:
+        try:
+            setup, meta = self._experiment_setup(p)
+        except (ValueError, KeyError) as exc:
+            # after an IN_PROGRESS the refusal must carry the id the client locked onto
+            self._deny(command, f"bad args: {exc}", via, target, param2=record_id if acked else 0)
+            return
+        from firmware_sim.engine import Experiment
+
+        if self._log_cache and self._log_cache[0] == record_id:
+            self._log_cache = None
+        meta["id"] = record_id
+        meta["clock"] = self.clock
+        meta["sysid"] = self.sysid
+        self._new_monitor()
+        self.run = ExperimentRun(record_id, Experiment(setup), meta, key, via, time.monotonic())
+        self._ack(command, mavlink.MAV_RESULT_IN_PROGRESS, via, 0, record_id, target)
+        self.run.last_progress_pct = 0
+        self.run.last_progress_wall = time.monotonic()
+        self.statustext(
+            f"RUN_EXPERIMENT record {record_id}: {meta['profile_name']} "
+            f"{meta['amplitude']:g} m {meta['duration']:g} s esyn {meta['esyn_pct']:g}%"
+        )
+
+    # --- experiments -------------------------------------------------------------
+    def _experiment_setup(self, p: tuple) -> tuple[Any, dict]:
+        return setup_from_params(self.params.as_dict(), p, self._load_record)
+
+    def _new_monitor(self) -> None:
+        """Apply LKM_THR / LKM_BASE to the one LeakMonitor (made on first use).
+
+        Called at start and at each experiment start. The object is kept, so a
+        baseline capture armed by LEAK_MONITOR before a run, a captured baseline
+        and a raised alarm all survive experiment starts; LKM_BASE, when it was
+        changed since last applied and is > 0, loads the baseline.
+        """
+        from firmware_sim.leak_monitor import LeakMonitor
+
+        thr = float(self.params["LKM_THR"]) or 10.0
+        base = float(self.params["LKM_BASE"])
+        if self._monitor is None:
+            self._monitor = LeakMonitor(threshold_pct=thr,
+                                        baseline=base if base > 0 else math.nan)
+        else:
+            self._monitor.configure(threshold_pct=thr)
+            if base > 0 and base != self._monitor_base_applied:
+                self._monitor_events(self._monitor.set_baseline(base))
+        self._monitor_base_applied = base
+
+    def _monitor_events(self, events) -> None:
+        for ev in events:
+            if self.streams.monitor:
+                for name, value in ev.values.items():
+                    if math.isfinite(value):
+                        self.send(self.mav.named_value_float_encode(
+                            self._time_ms(), name.encode(), float(value)))
+            if ev.text:
+                self.statustext(ev.text, ev.severity)
+
+    def _time_ms(self) -> int:
+        if self.run is not None:
+            return int(self.run.experiment.tick) & 0xFFFFFFFF
+        return int((time.monotonic() - self._boot) * 1000) & 0xFFFFFFFF
+
+    def after_advance(self) -> None:
+        """Telemetry, monitor events, progress and completion after ticks ran."""
+        run = self.run
+        if run is None:
+            return
+        exp = run.experiment
+        if run.abort_request is not None and not exp.done:
+            exp.abort(run.abort_request)
+        if self.streams.samples and exp.tick > run.sent_ticks:
+            lo, hi = run.sent_ticks, int(exp.tick)
+            # whole batches only, except at the end of the experiment
+            if not (exp.done or exp.aborted):
+                hi = lo + (hi - lo) // wire.SAMPLES_PER_BATCH * wire.SAMPLES_PER_BATCH
+            if hi > lo:
+                rows = exp.rows(lo, hi, wire.SAMPLE_CHANNELS)  # views: no copy per batch
+                chans = [rows[c] for c in wire.SAMPLE_CHANNELS]
+                for fields in wire.pack_samples(lo, run.record_id, chans):
+                    self.send(self.mav.debug_float_array_encode(**fields))
+                run.sent_ticks = hi
+        _, d4 = exp.monitor_windows(run.monitor_seen)  # the new windows only
+        for value in d4:
+            self._monitor_events(self._monitor.feed(float(value)))
+        run.monitor_seen += len(d4)
+        if not exp.done:
+            pct = int(100 * exp.progress)
+            wall = time.monotonic()
+            if (pct >= run.last_progress_pct + 5 and wall - run.last_progress_wall > 0.02) or (
+                wall - run.last_progress_wall > 0.5
+            ):
+                run.last_progress_pct, run.last_progress_wall = pct, wall
+                self._ack(wire.CMD_RUN_EXPERIMENT, mavlink.MAV_RESULT_IN_PROGRESS, run.reply_to,
+                          min(pct, 99), run.record_id, run.command_key[1])
+            return
+        self._finish(run)
+
+    def _finish(self, run: ExperimentRun) -> None:
+        exp = run.experiment
+        aborted = exp.aborted
+        reason = (exp.abort_reason or run.abort_request or "aborted") if aborted else ""
+        ticks, d4 = exp.monitor_windows()
+        meta = dict(run.meta)
+        meta.update(
+            n_ticks=int(exp.tick),
+            aborted=aborted,
+            abort_reason=reason,
+            monitor={"ticks": [int(x) for x in ticks], "d4": [float(x) for x in d4]},
+        )
+        rec = Record(run.record_id, meta, exp.columns())
+        data = encode_record(rec)
+        command, target = wire.CMD_RUN_EXPERIMENT, run.command_key[1]
+        self.run = None
+        try:
+            self.state.save_record_bytes(run.record_id, data)
+        except OSError as exc:
+            self.statustext(f"RUN_EXPERIMENT failed: record store write failed ({exc.strerror})",
+                            mavlink.MAV_SEVERITY_ERROR)
+            self._final_run_ack(command, mavlink.MAV_RESULT_FAILED, run, target, 0)
+            return
+        self.counters["records"] += 1
+        self._log_cache = (run.record_id, data)
+        if aborted:
+            self.statustext(f"RUN_EXPERIMENT failed: {reason} (partial record {run.record_id})",
+                            mavlink.MAV_SEVERITY_ERROR)
+            self._final_run_ack(command, mavlink.MAV_RESULT_FAILED, run, target, run.record_id)
+        else:
+            self.statustext(f"RUN_EXPERIMENT done: record {run.record_id}")
+            self._final_run_ack(command, mavlink.MAV_RESULT_ACCEPTED, run, target, run.record_id)
+
+    def _final_run_ack(self, command, result, run, target, rid) -> None:
+        if self.last_command is not None and self.last_command.key == run.command_key:
+            self.last_command.ack = (result, 100, rid)
+        self._ack(command, result, run.reply_to, 100, rid, target)
+
+    @property
+    def busy(self) -> bool:
+        return self.run is not None

@@ -1,0 +1,72 @@
+"""The MAVLink log protocol serving the experiment records."""
+
+from __future__ import annotations
+
+from shared import wire
+from shared.records import Record, decode_record
+from shared.wire import mavlink
+
+
+class LogProtocol:
+    """The MAVLink log protocol serving the experiment records."""
+
+    # log protocol
+    def _on_log_request_list(self, msg, via, now) -> None:
+        ids = self.state.record_ids()
+        if not ids:
+            self.send(self.mav.log_entry_encode(0, 0, 0, 0, 0), via)
+            return
+        hi = ids[-1] if msg.end == 0xFFFF else msg.end
+        sent = 0
+        for rid in ids:
+            if msg.start <= rid <= hi:
+                st = self.state.record_path(rid).stat()
+                self.send(self.mav.log_entry_encode(
+                    rid, len(ids), ids[-1], int(st.st_mtime), st.st_size), via)
+                sent += 1
+        if not sent:
+            # nothing in the range: an empty entry says so (id 0 is never a record)
+            self.send(self.mav.log_entry_encode(0, len(ids), ids[-1], 0, 0), via)
+
+    def _record_bytes(self, rid: int) -> bytes | None:
+        if self._log_cache and self._log_cache[0] == rid:
+            return self._log_cache[1]
+        try:
+            data = self.state.load_record_bytes(rid)
+        except (KeyError, OSError):
+            return None
+        self._log_cache = (rid, data)
+        return data
+
+    def _on_log_request_data(self, msg, via, now) -> None:
+        data = self._record_bytes(msg.id)
+        if data is None:
+            self.statustext(f"LOG_REQUEST_DATA: no record {msg.id}",
+                            mavlink.MAV_SEVERITY_WARNING, via)
+            self.send(self.mav.log_data_encode(msg.id & 0xFFFF, msg.ofs, 0, b"\0" * 90), via)
+            return
+        start = min(msg.ofs, len(data))
+        end = len(data) if msg.count == 0xFFFFFFFF else min(len(data), start + msg.count)
+        if start >= end:
+            self.send(self.mav.log_data_encode(msg.id, start, 0, b"\0" * 90), via)
+            return
+        enc = self.mav.log_data_encode
+        for ofs in range(start, end, wire.LOG_DATA_LEN):
+            chunk = data[ofs : min(end, ofs + wire.LOG_DATA_LEN)]
+            self.send(enc(msg.id, ofs, len(chunk), chunk.ljust(wire.LOG_DATA_LEN, b"\0")), via)
+            if len(self._out.get(id(via), ())) >= 256:
+                self.flush()  # bounded payloads: a zenoh put of 256 frames is ~28 kB
+
+    def _on_log_erase(self, msg, via, now) -> None:
+        if self.run is not None:
+            return
+        self.state.erase_records()
+        self._log_cache = None
+        self.counters["records"] = 0
+        self.statustext("LOG_ERASE: all records erased", to=via)
+
+    def _load_record(self, rid: int) -> Record:
+        data = self._record_bytes(rid)
+        if data is None:
+            raise ValueError(f"source record {rid} does not exist")
+        return decode_record(data)

@@ -1,0 +1,123 @@
+"""The parameter protocol and the parameter store commands."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from firmware_sim.params import TABLE, ParamError, ParamStore
+from shared import wire
+from shared.transport import Transport
+from shared.wire import mavlink
+
+
+class ParamProtocol:
+    """The parameter protocol and the parameter store commands."""
+
+    def _send_param(self, index: int, to: Transport | None) -> None:
+        spec, value = self.params.at(index)
+        self.send(
+            self.mav.param_value_encode(
+                spec.name.encode(), wire.param_to_wire(value, spec.mav_type), spec.mav_type,
+                len(TABLE), index,
+            ),
+            to,
+        )
+
+    # parameters
+    def _on_param_request_list(self, msg, via, now) -> None:
+        for i in range(len(TABLE)):
+            self._send_param(i, via)
+
+    def _on_param_request_read(self, msg, via, now) -> None:
+        if msg.param_index >= 0:
+            if msg.param_index >= len(TABLE):
+                self.statustext(
+                    f"PARAM_REQUEST_READ: index {msg.param_index} out of range "
+                    f"[0, {len(TABLE) - 1}]", mavlink.MAV_SEVERITY_WARNING, via)
+                return
+            self._send_param(msg.param_index, via)
+            return
+        name = _cstr(msg.param_id)
+        try:
+            index = self.params.index(name)
+        except ParamError:
+            self.statustext(f"PARAM_REQUEST_READ: unknown parameter {name!r}",
+                            mavlink.MAV_SEVERITY_WARNING, via)
+            return
+        self._send_param(index, via)
+
+    def _on_param_set(self, msg, via, now) -> None:
+        name = _cstr(msg.param_id)
+        try:
+            index = self.params.index(name)
+        except ParamError:
+            self.statustext(f"PARAM_SET {name} rejected: unknown parameter",
+                            mavlink.MAV_SEVERITY_WARNING, via)
+            return
+        spec = TABLE[index]
+        value = _incoming_param_value(msg.param_value, spec.mav_type)
+        try:
+            old = self.params.get(name)
+            new = self.params.set(name, value)
+            if new != old:
+                self.state.save_params(self.params.as_dict())
+        except ParamError as exc:
+            reason = str(exc).removeprefix(f"{name}: ")
+            self.statustext(f"PARAM_SET {name} rejected: {reason}",
+                            mavlink.MAV_SEVERITY_WARNING, via)
+        except OSError as exc:
+            self.params.set(name, old)
+            self.statustext(f"PARAM_SET {name} rejected: store write failed ({exc.strerror})",
+                            mavlink.MAV_SEVERITY_ERROR, via)
+        self._send_param(index, via)
+
+    def _cmd_storage(self, command, p, via, target) -> None:
+        action = int(p[0]) if math.isfinite(p[0]) else -1
+        if self.run is not None and action in (0, 2):
+            self._deny(command, "busy: experiment running", via, target,
+                       mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
+            return
+        try:
+            if action == 0:
+                self.params = ParamStore(self.state.load_params())
+                text = "parameters loaded from store"
+            elif action == 1:
+                self.state.save_params(self.params.as_dict())
+                text = "parameters saved"
+            elif action == 2:
+                self.params = ParamStore()
+                self.state.save_params(self.params.as_dict())
+                text = "parameters reset to defaults"
+            else:
+                self._deny(command, f"p1 must be 0 read, 1 write or 2 reset, got {p[0]:g}", via,
+                           target)
+                return
+        except (OSError, ValueError) as exc:
+            self._deny(command, f"storage failed: {exc}", via, target,
+                       mavlink.MAV_RESULT_FAILED)
+            return
+        self.statustext(f"PREFLIGHT_STORAGE: {text}", to=via)
+        self._final_ack(command, mavlink.MAV_RESULT_ACCEPTED, via, target)
+
+
+def _cstr(value) -> str:
+    if isinstance(value, bytes):
+        value = value.decode("ascii", errors="replace")
+    return str(value).split("\x00", 1)[0]
+
+
+def _incoming_param_value(wire_value: float, mav_type: int) -> float:
+    """PARAM_SET value for a parameter of our type ``mav_type``.
+
+    INT32 parameters are sent bytewise by us and by QGroundControl; MAVProxy
+    (ArduPilot style) sends them as a float cast. A normal, integral float is
+    taken as a cast, anything else (denormals: small ints bytewise) bytewise.
+    """
+    if mav_type != mavlink.MAV_PARAM_TYPE_INT32:
+        return float(wire_value)
+    v = float(wire_value)
+    if math.isfinite(v) and v == round(v) and (v == 0 or abs(v) >= np.finfo(np.float32).tiny):
+        return v
+    return float(wire.param_from_wire(v, mavlink.MAV_PARAM_TYPE_INT32))

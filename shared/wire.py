@@ -59,6 +59,7 @@ __all__ = [
     "param_from_wire",
     "STATE_CHANGING_MSGIDS",
     "LOG_DATA_LEN",
+    "text_field",
 ]
 
 FW_COMPID = 1
@@ -140,6 +141,13 @@ def new_mav(sysid: int, compid: int) -> mavlink.MAVLink:
     mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
     mav.robust_parsing = True
     return mav
+
+
+def text_field(value: bytes | str) -> str:
+    """A MAVLink ``char[]`` field (param_id, STATUSTEXT text...) as text, up to its first NUL."""
+    if isinstance(value, bytes):
+        value = value.decode("ascii", errors="replace")
+    return str(value).split("\x00", 1)[0]
 
 
 # --- frames -------------------------------------------------------------------

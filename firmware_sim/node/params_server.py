@@ -39,7 +39,7 @@ class ParamProtocol:
                 return
             self._send_param(msg.param_index, via)
             return
-        name = _cstr(msg.param_id)
+        name = wire.text_field(msg.param_id)
         try:
             index = self.params.index(name)
         except ParamError:
@@ -49,7 +49,7 @@ class ParamProtocol:
         self._send_param(index, via)
 
     def _on_param_set(self, msg, via, now) -> None:
-        name = _cstr(msg.param_id)
+        name = wire.text_field(msg.param_id)
         try:
             index = self.params.index(name)
         except ParamError:
@@ -101,11 +101,6 @@ class ParamProtocol:
         self.statustext(f"PREFLIGHT_STORAGE: {text}", to=via)
         self._final_ack(command, mavlink.MAV_RESULT_ACCEPTED, via, target)
 
-
-def _cstr(value) -> str:
-    if isinstance(value, bytes):
-        value = value.decode("ascii", errors="replace")
-    return str(value).split("\x00", 1)[0]
 
 
 def _incoming_param_value(wire_value: float, mav_type: int) -> float:

@@ -181,10 +181,10 @@ def open_link(args: argparse.Namespace, *, embedded_args: tuple[str, ...] = ()) 
             mavlink=_opt(args, "mavlink"),
             signing_key_file=_opt(args, "signing_key_file"),
             tlog=_opt(args, "tlog"),
+            timeout=float(_opt(args, "timeout")),
         )
         stack.callback(link.close)
         link.default_sysid = sysid
-        link.default_timeout = float(_opt(args, "timeout"))
         link.clock = _opt(args, "clock")
         yield link
 

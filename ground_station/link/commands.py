@@ -1,0 +1,249 @@
+"""COMMAND_LONG with resends and progress; the firmware's commands."""
+
+from __future__ import annotations
+
+import queue
+import time
+from collections.abc import Callable
+
+from ground_station.errors import GcsError, LinkError, RejectedError
+from shared import wire
+from shared.signing import is_refusal
+from shared.wire import mavlink
+
+_ACK_TIMEOUT = 1.0  # s before a command is resent (with confirmation + 1)
+_IDLE_TIMEOUT = 10.0  # s without any progress from the firmware during a long operation
+
+_RESULT_NAMES = {
+    mavlink.MAV_RESULT_ACCEPTED: "ACCEPTED",
+    mavlink.MAV_RESULT_TEMPORARILY_REJECTED: "TEMPORARILY_REJECTED",
+    mavlink.MAV_RESULT_DENIED: "DENIED",
+    mavlink.MAV_RESULT_UNSUPPORTED: "UNSUPPORTED",
+    mavlink.MAV_RESULT_FAILED: "FAILED",
+    mavlink.MAV_RESULT_IN_PROGRESS: "IN_PROGRESS",
+}
+
+
+class CommandFailed(RejectedError):
+    """A COMMAND_LONG answered DENIED/FAILED/UNSUPPORTED; ``result`` and ``record_id`` kept."""
+
+    def __init__(self, message: str, result: int, record_id: int = 0) -> None:
+        super().__init__(message)
+        self.result = result
+        self.record_id = record_id
+
+
+class CommandClient:
+    """COMMAND_LONG with resends and progress; the firmware's commands."""
+
+    # --- commands ----------------------------------------------------------------
+    def command(
+        self,
+        command: int,
+        *params: float,
+        progress: Callable[[float], None] | None = None,
+        timeout: float | None = None,
+        idle_timeout: float = _IDLE_TIMEOUT,
+    ):
+        """Send COMMAND_LONG and wait for its final COMMAND_ACK.
+
+        Resent with confirmation + 1 when no ACK comes within 1 s (the firmware
+        answers a resend with the command's state instead of running it twice).
+        ``progress(fraction)`` is called for each IN_PROGRESS ack.
+
+        Raises
+        ------
+        CommandFailed
+            On DENIED / FAILED / UNSUPPORTED / TEMPORARILY_REJECTED, with the
+            firmware's STATUSTEXT reason.
+        LinkError
+            No ack, or no progress for ``idle_timeout`` s, or beyond ``timeout``.
+        """
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        if len(p) != 7:
+            raise GcsError(f"COMMAND_LONG takes at most 7 params, got {len(params)}")
+
+        def pred(m) -> bool:
+            if not self._from_me(m):
+                return False
+            if m.get_type() == "STATUSTEXT":
+                return is_refusal(m._text, "COMMAND_LONG")
+            return (m.get_type() == "COMMAND_ACK" and m.command == command
+                    and m.target_system in (0, wire.GCS_SYSID)
+                    and m.target_component in (0, self.link.compid))
+
+        # errors name the command (RUN_EXPERIMENT), not its bare id (31010)
+        what = f"{_COMMAND_LABELS.get(command) or 'command'} ({command})"
+        lock = self.link._command_lock(self.sysid, command)
+        if not lock.acquire(timeout=timeout if timeout is not None else -1):
+            raise LinkError(f"{what} on firmware {self.sysid}: another call of "
+                            f"it from this link did not finish within {timeout:g} s")
+        w = self.link.expect(pred)
+        since = time.monotonic()
+        start = since
+        confirmation = 0
+        acked = False
+        ours = None  # result_param2 of our IN_PROGRESS acks (RUN: the record id)
+        last_activity = start
+        try:
+            self._send(self.link.mav.command_long_encode(
+                self.sysid, wire.FW_COMPID, command, confirmation, *p))
+            while True:
+                now = time.monotonic()
+                if timeout is not None and now - start > timeout:
+                    raise LinkError(f"{what} on firmware {self.sysid}: "
+                                    f"no result within {timeout:g} s")
+                try:
+                    ack = w.q.get(timeout=0.1 if acked else _ACK_TIMEOUT)
+                except queue.Empty:
+                    now = time.monotonic()
+                    if now - last_activity > idle_timeout:
+                        raise LinkError(
+                            f"{what} on firmware {self.sysid}: no "
+                            f"{'progress' if acked else 'ack'} for {idle_timeout:g} s "
+                            f"(is the firmware running?)") from None
+                    if not acked or now - last_activity > 2.0:
+                        confirmation = min(confirmation + 1, 255)
+                        self._send(self.link.mav.command_long_encode(
+                            self.sysid, wire.FW_COMPID, command, confirmation, *p))
+                    continue
+                if ack.get_type() == "STATUSTEXT":
+                    raise RejectedError(f"firmware {self.sysid}: {ack._text}")
+                if ours is not None and ack.result_param2 != ours:
+                    # every ground station sees every ack: once our command is running,
+                    # an ack about another id answers someone else's command
+                    continue
+                if (ours is None and ack.result == mavlink.MAV_RESULT_IN_PROGRESS
+                        and ack.progress > 0 and confirmation == 0):
+                    # the first answer to a command is IN_PROGRESS at 0 %: later progress
+                    # before it is a run another ground station started
+                    continue
+                last_activity = time.monotonic()
+                acked = True
+                if ack.result == mavlink.MAV_RESULT_IN_PROGRESS:
+                    ours = ack.result_param2
+                    if progress is not None:
+                        progress(min(ack.progress, 100) / 100.0)
+                    continue
+                if ack.result == mavlink.MAV_RESULT_ACCEPTED:
+                    return ack
+                label = str(_COMMAND_LABELS.get(command, ""))
+                verb = "failed" if ack.result == mavlink.MAV_RESULT_FAILED else "denied"
+                reason = self._reason(since, f"{label} {verb}" if label else "")
+                result = _RESULT_NAMES.get(ack.result, ack.result)
+                if reason and label and reason.startswith(label):
+                    text = f"firmware {self.sysid}: {reason} ({result})"
+                else:
+                    text = (f"firmware {self.sysid}: {label or command} {result}"
+                            + (f": {reason}" if reason else ""))
+                raise CommandFailed(text, ack.result, ack.result_param2)
+        finally:
+            self.link.unexpect(w)
+            lock.release()
+
+    def _reason(self, since: float, label: str = "") -> str | None:
+        texts = self.link.statustexts(self.sysid, since)
+        if label:
+            for _, _, text in reversed(texts):
+                if text.startswith(label):
+                    return text
+        for _, sev, text in reversed(texts):
+            if sev <= mavlink.MAV_SEVERITY_WARNING:
+                return text
+        return texts[-1][2] if texts else None
+
+    def run_experiment(
+        self,
+        profile: int | str,
+        amplitude: float,
+        duration: float,
+        esyn_pct: float = 0.0,
+        seed: int = 0,
+        source_record: int = 0,
+        leak_ki: float = float("nan"),
+        progress: Callable[[float], None] | None = None,
+        timeout: float | None = None,
+    ) -> int:
+        """Run one experiment (RUN_EXPERIMENT, MAV_CMD_USER_1) and return its record id.
+
+        ``profile`` is an id 0..5 or a name (``step``, ``alternating_step``,
+        ``random_step``, ``sine``, ``variable_step``, ``special``).
+
+        Raises
+        ------
+        CommandFailed
+            DENIED (busy, bad args, failsafe) or FAILED (safety abort, abort,
+            failsafe during the run): the firmware's reason; ``record_id`` holds the
+            partial record of a failed run.
+        """
+        pid = _profile_id(profile)
+        ack = self.command(
+            wire.CMD_RUN_EXPERIMENT, pid, amplitude, duration, esyn_pct, seed, source_record,
+            leak_ki, progress=progress, timeout=timeout,
+        )
+        if progress is not None:
+            progress(1.0)
+        return int(ack.result_param2)
+
+    def abort(self) -> None:
+        """ABORT_EXPERIMENT (MAV_CMD_USER_2): the running experiment ends FAILED."""
+        self.command(wire.CMD_ABORT_EXPERIMENT)
+
+    def leak_monitor(self, action: int | str) -> None:
+        """LEAK_MONITOR (MAV_CMD_USER_3): 0/"reset" or 1/"capture" the healthy baseline."""
+        actions = {"reset": 0, "capture": 1}
+        a = actions.get(action, action) if isinstance(action, str) else action
+        if a not in (0, 1):
+            raise GcsError(f"leak_monitor action must be 0/'reset' or 1/'capture', got {action!r}")
+        self.command(wire.CMD_LEAK_MONITOR, a)
+
+    def set_message_interval(self, msg_id: int | str, hz: float) -> None:
+        """SET_MESSAGE_INTERVAL: ``hz`` > 0 rate, 0 default, < 0 off.
+
+        For DEBUG_FLOAT_ARRAY any positive rate switches on the full-rate sample
+        batches (shared.wire layout); samples are never decimated.
+        """
+        if isinstance(msg_id, str):
+            msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{msg_id.upper()}", None)
+            if msg_id is None:
+                raise GcsError(f"unknown message name for set_message_interval: {msg_id!r}")
+        interval = -1.0 if hz < 0 else (0.0 if hz == 0 else 1e6 / hz)
+        self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval)
+
+    def request_message(self, msg_id: int, timeout: float = 3.0):
+        """REQUEST_MESSAGE and return the message that answers it."""
+        name = mavlink.mavlink_map[msg_id].msgname if msg_id in mavlink.mavlink_map else None
+        w = self.link.expect(lambda m: self._from_me(m) and m.get_type() == name)
+        try:
+            self.command(mavlink.MAV_CMD_REQUEST_MESSAGE, msg_id)
+            try:
+                return w.q.get(timeout=timeout)
+            except queue.Empty:
+                raise LinkError(f"firmware {self.sysid} acknowledged but sent no {name}") from None
+        finally:
+            self.link.unexpect(w)
+
+
+_COMMAND_LABELS = {
+    wire.CMD_RUN_EXPERIMENT: "RUN_EXPERIMENT",
+    wire.CMD_ABORT_EXPERIMENT: "ABORT_EXPERIMENT",
+    wire.CMD_LEAK_MONITOR: "LEAK_MONITOR",
+    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: "SET_MESSAGE_INTERVAL",
+    mavlink.MAV_CMD_REQUEST_MESSAGE: "REQUEST_MESSAGE",
+    mavlink.MAV_CMD_PREFLIGHT_STORAGE: "PREFLIGHT_STORAGE",
+}
+
+
+def _profile_id(profile: int | str) -> int:
+    if isinstance(profile, str):
+        key = profile.strip().lower().replace("-", "_")
+        if key.isdigit():
+            return _profile_id(int(key))
+        if key not in wire.PROFILE_IDS:
+            raise GcsError(
+                f"unknown profile {profile!r}: expected one of {sorted(wire.PROFILE_IDS)} "
+                f"or an id 0..5")
+        return wire.PROFILE_IDS[key]
+    if int(profile) not in wire.PROFILES:
+        raise GcsError(f"profile id must be 0..5, got {profile!r}")
+    return int(profile)

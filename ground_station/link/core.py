@@ -1,0 +1,391 @@
+"""The link itself: one transport, the receive thread, waiters, subscribers, heartbeat.
+
+:func:`connect` opens one; :meth:`Link.vehicle` hands out a
+:class:`~ground_station.link.vehicle.Vehicle` per firmware.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import queue
+import random
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+from ground_station.errors import GcsError, LinkError
+from ground_station.tlog_writer import TlogWriter
+from shared import transport as _transport
+from shared import wire
+from shared.signing import enable_signing, load_key_file, signing_timestamp
+from shared.wire import mavlink
+
+if TYPE_CHECKING:  # the vehicle module imports this one
+    from ground_station.link.vehicle import Vehicle
+
+_ALIVE_WINDOW = 3.5  # s: a firmware heard from within this is alive
+
+
+@dataclass
+class _Waiter:
+    predicate: Callable[[object], bool]
+    q: queue.SimpleQueue = field(default_factory=queue.SimpleQueue)
+
+
+class Subscription:
+    """A telemetry callback registration; :meth:`close` stops it."""
+
+    def __init__(self, link: Link, entry: tuple) -> None:
+        self._link, self._entry = link, entry
+
+    def close(self) -> None:
+        with self._link._lock:
+            if self._entry in self._link._subscribers:
+                self._link._subscribers.remove(self._entry)
+
+    def __enter__(self) -> Subscription:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class Link:
+    """A connection to one or many firmware. Build it with :func:`connect`."""
+
+    def __init__(
+        self,
+        transport: _transport.Transport,
+        *,
+        session=None,
+        key: bytes | None = None,
+        tlog: TlogWriter | None = None,
+        heartbeat: bool = True,
+        compid: int = wire.GCS_COMPID,
+    ) -> None:
+        self.transport = transport
+        self._session = session
+        self.key = key
+        self.tlog = tlog
+        #: our MAVLink component id (190; give concurrent ground stations distinct ones,
+        #: COMMAND_ACK's target_component is the only thing telling their acks apart)
+        self.compid = int(compid)
+        self.mav = wire.new_mav(wire.GCS_SYSID, self.compid)
+        if key:
+            # a random link id keeps two ground stations' signing streams apart
+            enable_signing(self.mav, key, link_id=random.randrange(256))
+        self._send_lock = threading.Lock()
+        self._lock = threading.Lock()
+        self._readers: dict[object, wire.FrameReader] = {}
+        self._waiters: list[_Waiter] = []
+        self._subscribers: list[tuple] = []
+        self._command_locks: dict[tuple[int, int], threading.Lock] = {}
+        self._last_seen: dict[int, float] = {}
+        self._statustext: dict[int, collections.deque] = collections.defaultdict(
+            lambda: collections.deque(maxlen=200)
+        )
+        self._text_parts: dict[tuple[int, int], list[bytes]] = {}
+        self.counters = collections.Counter()
+        self._closed = threading.Event()
+        self.heartbeat_enabled = heartbeat
+        #: sysid that :meth:`vehicle` picks when called without one (``--sysid``)
+        self.default_sysid: int | None = None
+        #: seconds :meth:`vehicle` waits when called without a timeout (``--timeout``)
+        self.default_timeout = 10.0
+        #: clock of the firmware, as the user said (``--clock``); informational
+        self.clock = "lockstep"
+        self._hb_thread = threading.Thread(target=self._heartbeat_loop, daemon=True,
+                                           name="gcs-heartbeat")
+        transport.set_receiver(self._on_data)
+        self._hb_thread.start()
+
+    # --- plumbing ----------------------------------------------------------------
+    def _on_data(self, data: bytes, sysid: int | None) -> None:
+        now = time.time()
+        with self._lock:
+            reader = self._readers.get(sysid)
+            if reader is None:
+                reader = self._readers[sysid] = wire.FrameReader(
+                    wire.new_mav(wire.GCS_SYSID, wire.GCS_COMPID))
+            pairs = reader.feed(data, whole=getattr(self.transport, "whole_payloads", True))
+        for frame, msg in pairs:
+            if self.tlog is not None:
+                self.tlog.write(frame, now)
+            self._dispatch(msg, now)
+
+    def _dispatch(self, msg, now: float) -> None:
+        src = msg.get_srcSystem()
+        mtype = msg.get_type()
+        self.counters[mtype] += 1
+        if src == wire.GCS_SYSID or mtype == "UNKNOWN":
+            return
+        self._last_seen[src] = time.monotonic()
+        if mtype == "STATUSTEXT":
+            text = self._assemble_text(src, msg)
+            if text is None:
+                return
+            msg._text = text
+            self._statustext[src].append((time.monotonic(), msg.severity, text))
+        with self._lock:
+            waiters = list(self._waiters)
+            subs = list(self._subscribers)
+        for w in waiters:
+            try:
+                if w.predicate(msg):
+                    w.q.put(msg)
+            except Exception:  # a predicate must not kill the receive thread
+                pass
+        for types, sysid, cb in subs:
+            if (types is None or mtype in types) and (sysid is None or sysid == src):
+                try:
+                    cb(msg)
+                except Exception:
+                    self.counters["subscriber_errors"] += 1
+
+    def _assemble_text(self, src: int, msg) -> str | None:
+        raw = msg.text if isinstance(msg.text, bytes) else str(msg.text).encode()
+        if not getattr(msg, "id", 0):
+            return raw.decode("utf-8", errors="replace")
+        key = (src, msg.id)
+        parts = self._text_parts.setdefault(key, [])
+        parts.append(raw)
+        if len(raw) < 50:
+            del self._text_parts[key]
+            return b"".join(parts).decode("utf-8", errors="replace")
+        return None
+
+    def send(self, msg, sysid: int | None = None) -> None:
+        """Pack and send one message (to firmware ``sysid``, or every known one)."""
+        with self._send_lock:
+            if self.key is not None:
+                self.mav.signing.timestamp = max(self.mav.signing.timestamp,
+                                                 signing_timestamp())
+            frame = msg.pack(self.mav)
+        if self.tlog is not None:
+            self.tlog.write(frame)
+        try:
+            self.transport.send(frame, sysid)
+        except Exception as exc:
+            raise LinkError(f"send failed on {self.transport.name}: {exc}") from exc
+
+    def _command_lock(self, sysid: int, command: int) -> threading.Lock:
+        # COMMAND_ACK names only the command id: one call per (firmware, command) at a time
+        with self._lock:
+            return self._command_locks.setdefault((sysid, command), threading.Lock())
+
+    def expect(self, predicate: Callable[[object], bool]) -> _Waiter:
+        """Register interest in messages *before* sending the request they answer."""
+        w = _Waiter(predicate)
+        with self._lock:
+            self._waiters.append(w)
+        return w
+
+    def unexpect(self, w: _Waiter) -> None:
+        with self._lock:
+            if w in self._waiters:
+                self._waiters.remove(w)
+
+    def _heartbeat_loop(self) -> None:
+        while not self._closed.wait(1.0 if self._last_seen else 0.2):
+            if not self.heartbeat_enabled:
+                continue
+            try:
+                self.send_heartbeat()
+            except GcsError:
+                pass
+
+    def send_heartbeat(self) -> None:
+        """One GCS HEARTBEAT to every firmware (the firmware's failsafe watches these)."""
+        hb = self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
+                                       0, 0, mavlink.MAV_STATE_ACTIVE)
+        targets = self.vehicles() if isinstance(self.transport, _transport.GcsZenoh) else [None]
+        for sysid in targets:
+            self.send(hb, sysid)
+
+    # --- public ------------------------------------------------------------------
+    def vehicles(self) -> list[int]:
+        """System ids of firmware alive now (liveliness token or heard within 3.5 s)."""
+        now = time.monotonic()
+        seen = {s for s, t in self._last_seen.items() if now - t < _ALIVE_WINDOW}
+        alive = getattr(self.transport, "alive", set())
+        return sorted(seen | set(alive))
+
+    def wait_vehicles(self, count: int, timeout: float = 10.0) -> list[int]:
+        """Wait until at least ``count`` firmware are alive; :class:`LinkError` if not."""
+        deadline = time.monotonic() + timeout
+        while True:
+            v = self.vehicles()
+            if len(v) >= count:
+                return v
+            if time.monotonic() > deadline:
+                raise LinkError(
+                    f"expected {count} firmware on {self.transport.name}, found {len(v)} "
+                    f"({v}) within {timeout:g} s"
+                )
+            time.sleep(0.02)
+
+    def vehicle(self, sysid: int | None = None, timeout: float | None = None) -> Vehicle:
+        """The firmware ``sysid`` (None: the only one, or the lowest id seen first).
+
+        Raises
+        ------
+        LinkError
+            If no (such) firmware shows up within ``timeout`` seconds.
+        """
+        if sysid is None:
+            sysid = self.default_sysid
+        if timeout is None:
+            timeout = self.default_timeout
+        deadline = time.monotonic() + timeout
+        while True:
+            v = self.vehicles()
+            found = v[0] if sysid is None and v else (sysid if sysid in v else None)
+            if found is not None:
+                if self.heartbeat_enabled:
+                    # announce ourselves at once (the firmware's failsafe, the
+                    # udpin side learning our address) rather than at the next 1 Hz tick
+                    hb = self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS,
+                                                   mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                   mavlink.MAV_STATE_ACTIVE)
+                    self.send(hb, found if isinstance(self.transport, _transport.GcsZenoh)
+                              else None)
+                from ground_station.link.vehicle import Vehicle
+
+                return Vehicle(self, found)
+            if time.monotonic() > deadline:
+                want = "any firmware" if sysid is None else f"firmware sysid {sysid}"
+                hint = f"; seen: {v}" if v else ""
+                raise LinkError(
+                    f"no answer from {want} on {self.transport.name} within {timeout:g} s"
+                    f"{hint} (is fwsim running? same --connect/--listen/--mavlink?)"
+                )
+            time.sleep(0.01)
+
+    def subscribe(self, callback: Callable[[object], None], types: Iterable[str] | None = None,
+                  sysid: int | None = None) -> Subscription:
+        """Call ``callback(msg)`` (receive thread) for every message of ``types`` from ``sysid``."""
+        entry = (frozenset(types) if types is not None else None, sysid, callback)
+        with self._lock:
+            self._subscribers.append(entry)
+        return Subscription(self, entry)
+
+    def messages(self, types: Iterable[str] | None = None, sysid: int | None = None,
+                 timeout: float | None = None) -> Iterator[object]:
+        """Iterate over incoming messages; ends after ``timeout`` s of silence (None: never)."""
+        q: queue.SimpleQueue = queue.SimpleQueue()
+        sub = self.subscribe(q.put, types, sysid)
+        try:
+            while not self._closed.is_set():
+                try:
+                    yield q.get(timeout=timeout if timeout is not None else 0.5)
+                except queue.Empty:
+                    if timeout is not None:
+                        return
+        finally:
+            sub.close()
+
+    def statustexts(self, sysid: int, since: float = 0.0) -> list[tuple[float, int, str]]:
+        """STATUSTEXT (monotonic time, severity, text) received from ``sysid`` after ``since``."""
+        return [e for e in list(self._statustext[sysid]) if e[0] >= since]
+
+    def close(self) -> None:
+        """Stop the heartbeat and the transport; idempotent."""
+        if self._closed.is_set():
+            return
+        self._closed.set()
+        self._hb_thread.join(timeout=2.0)
+        try:
+            self.transport.close()
+        finally:
+            if self._session is not None:
+                try:
+                    self._session.close()
+                except Exception:
+                    pass
+            if self.tlog is not None:
+                self.tlog.close()
+
+    def __enter__(self) -> Link:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+
+def connect(
+    *,
+    connect: Sequence[str] | str | None = None,
+    listen: Sequence[str] | str | None = None,
+    zenoh_config: str | None = None,
+    mavlink: str | None = None,
+    signing_key_file: str | None = None,
+    tlog: str | None = None,
+    timeout: float = 10.0,
+    heartbeat: bool = True,
+    compid: int = wire.GCS_COMPID,
+) -> Link:
+    """Open a link: zenoh (default discovery without options) or a pymavlink string.
+
+    Parameters
+    ----------
+    connect, listen : endpoint or list of endpoints, optional
+        Zenoh endpoints (``tcp/127.0.0.1:7447``).
+    zenoh_config : path, optional
+        Zenoh json5 config file.
+    mavlink : str, optional
+        pymavlink connection string (``udpout:127.0.0.1:14551``); then no zenoh.
+    signing_key_file : path, optional
+        Passphrase file; every frame sent is signed with its key.
+    tlog : path, optional
+        Record every frame sent and received to this .tlog file.
+    timeout : float
+        Seconds :meth:`Link.vehicle` waits for a firmware when called without a
+        timeout (``--timeout``).
+    heartbeat : bool
+        Send the 1 Hz GCS heartbeat (the firmware's failsafe watches it).
+    compid : int
+        Our MAVLink component id (default 190, the contract's). Ground stations that
+        command one firmware at the same time should use distinct ones: every station
+        sees every COMMAND_ACK, and its target_component is what tells them apart.
+
+    Raises
+    ------
+    GcsError
+        Bad option values (with what was expected), unreadable key file.
+    """
+    if not (isinstance(timeout, int | float) and math.isfinite(timeout) and timeout > 0):
+        raise GcsError(f"timeout must be a finite number of seconds > 0, got {timeout!r}")
+    if not 1 <= int(compid) <= 255:
+        raise GcsError(f"compid must be in 1..255, got {compid!r}")
+    def as_list(v):
+        return ([v] if isinstance(v, str) else list(v or []))
+    key = None
+    if signing_key_file:
+        try:
+            key = load_key_file(signing_key_file)
+        except ValueError as exc:
+            raise GcsError(str(exc)) from exc
+    writer = TlogWriter(tlog) if tlog else None
+    session = None
+    try:
+        if mavlink:
+            if connect or listen or zenoh_config:
+                raise GcsError("--mavlink and --connect/--listen/--zenoh-config exclude "
+                               "each other: choose plain MAVLink or zenoh")
+            t = _transport.MavlinkTransport(mavlink, source_system=wire.GCS_SYSID,
+                                            source_component=wire.GCS_COMPID)
+        else:
+            session = _transport.open_zenoh(connect=as_list(connect), listen=as_list(listen),
+                                            config_file=zenoh_config)
+            t = _transport.GcsZenoh(session)
+    except ValueError as exc:
+        if writer is not None:
+            writer.close()
+        raise GcsError(str(exc)) from exc
+    link = Link(t, session=session, key=key, tlog=writer, heartbeat=heartbeat, compid=compid)
+    link.default_timeout = float(timeout)
+    return link

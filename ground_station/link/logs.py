@@ -1,0 +1,135 @@
+"""Records over the MAVLink log protocol, gaps re-requested, CRC-checked."""
+
+from __future__ import annotations
+
+import queue
+import time
+
+import numpy as np
+
+from ground_station.errors import GcsError, LinkError
+from ground_station.link.params import _PARAM_RETRIES, _PARAM_TIMEOUT
+from shared import wire
+from shared.records import Record, RecordFormatError, decode_record
+
+
+class LogClient:
+    """Records over the MAVLink log protocol, gaps re-requested, CRC-checked."""
+
+    # --- records -------------------------------------------------------------------
+    def log_entries(self, timeout: float = 3.0) -> list[dict]:
+        """LOG_REQUEST_LIST: every record as {id, size, time_utc}."""
+        entries: dict[int, dict] = {}
+        w = self.link.expect(lambda m: self._from_me(m) and m.get_type() == "LOG_ENTRY")
+        try:
+            for _ in range(_PARAM_RETRIES):
+                self._send(self.link.mav.log_request_list_encode(
+                    self.sysid, wire.FW_COMPID, 0, 0xFFFF))
+                total = None
+                try:
+                    while total is None or len(entries) < total:
+                        m = w.q.get(timeout=timeout / _PARAM_RETRIES)
+                        total = m.num_logs
+                        if m.id:
+                            entries[m.id] = {"id": m.id, "size": m.size, "time_utc": m.time_utc}
+                    return [entries[k] for k in sorted(entries)]
+                except queue.Empty:
+                    continue
+        finally:
+            self.link.unexpect(w)
+        raise LinkError(f"no LOG_ENTRY list from firmware {self.sysid}")
+
+    def _log_size(self, record_id: int) -> int:
+        """Size of a record from LOG_ENTRY. Entries about other ids (answers to other
+        ground stations) are ignored; an empty entry (id 0) means "not there" unless
+        the entry asked for comes right after it."""
+        w = self.link.expect(lambda m: self._from_me(m) and m.get_type() == "LOG_ENTRY"
+                             and m.id in (0, record_id))
+        empty = None
+        try:
+            for _ in range(_PARAM_RETRIES):
+                self._send(self.link.mav.log_request_list_encode(
+                    self.sysid, wire.FW_COMPID, record_id, record_id))
+                deadline = time.monotonic() + (0.3 if empty else _PARAM_TIMEOUT)
+                while (remaining := deadline - time.monotonic()) > 0:
+                    try:
+                        m = w.q.get(timeout=remaining)
+                    except queue.Empty:
+                        break
+                    if m.id == record_id:
+                        return int(m.size)
+                    empty = m
+                    deadline = min(deadline, time.monotonic() + 0.3)
+                if empty is not None:
+                    raise GcsError(
+                        f"firmware {self.sysid} has no record {record_id} "
+                        f"({empty.num_logs} records, last id {empty.last_log_num})")
+        finally:
+            self.link.unexpect(w)
+        raise LinkError(f"no LOG_ENTRY for record {record_id} from firmware {self.sysid}")
+
+    def fetch_record_bytes(self, record_id: int, idle_timeout: float = 3.0) -> bytes:
+        """Download a record's raw bytes over the log protocol (gaps re-requested)."""
+        if not isinstance(record_id, int | np.integer) or not 1 <= int(record_id) <= 0xFFFF:
+            raise GcsError(f"record id must be an integer in 1..65535, got {record_id!r}")
+        record_id = int(record_id)
+        size = self._log_size(record_id)
+        chunk = 90
+        n_chunks = (size + chunk - 1) // chunk
+        buf = bytearray(size)
+        have = np.zeros(n_chunks, dtype=bool)
+        w = self.link.expect(
+            lambda m: self._from_me(m) and m.get_type() == "LOG_DATA" and m.id == record_id)
+        mav = self.link.mav
+        try:
+            self._send(mav.log_request_data_encode(
+                self.sysid, wire.FW_COMPID, record_id, 0, 0xFFFFFFFF))
+            got = 0
+            last = time.monotonic()
+            retries = 0
+            while got < n_chunks:
+                try:
+                    m = w.q.get(timeout=0.3)
+                except queue.Empty:
+                    if time.monotonic() - last > idle_timeout or retries > 20:
+                        raise LinkError(
+                            f"record {record_id} from firmware {self.sysid}: {got} of "
+                            f"{n_chunks} chunks, then silence for {idle_timeout:g} s") from None
+                    retries += 1
+                    for lo, hi in _missing_ranges(have):
+                        self._send(mav.log_request_data_encode(
+                            self.sysid, wire.FW_COMPID, record_id, lo * chunk,
+                            (hi - lo) * chunk))
+                    continue
+                last = time.monotonic()
+                if m.count == 0 or m.ofs % chunk or m.ofs >= size:
+                    continue
+                k = m.ofs // chunk
+                if not have[k]:
+                    n = min(m.count, size - m.ofs)
+                    buf[m.ofs : m.ofs + n] = bytes(m.data[:n])
+                    have[k] = True
+                    got += 1
+            self._send(mav.log_request_end_encode(self.sysid, wire.FW_COMPID))
+        finally:
+            self.link.unexpect(w)
+        return bytes(buf)
+
+    def fetch_record(self, record_id: int) -> Record:
+        """Download and verify (CRC-32 end to end) record ``record_id``."""
+        data = self.fetch_record_bytes(record_id)
+        try:
+            return decode_record(data)
+        except RecordFormatError as exc:
+            raise LinkError(f"record {record_id} from firmware {self.sysid} corrupt: {exc}") \
+                from exc
+
+
+def _missing_ranges(have: np.ndarray) -> list[tuple[int, int]]:
+    missing = np.flatnonzero(~have)
+    if missing.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(missing) > 1)
+    starts = np.concatenate([[missing[0]], missing[breaks + 1]])
+    ends = np.concatenate([missing[breaks] + 1, [missing[-1] + 1]])
+    return list(zip(starts.tolist(), ends.tolist(), strict=True))

@@ -1,0 +1,190 @@
+"""The parameter protocol, client side: get, set (read back), list, store."""
+
+from __future__ import annotations
+
+import math
+import queue
+import struct
+import time
+from collections.abc import Callable
+
+from ground_station.errors import GcsError, LinkError, RejectedError
+from shared import wire
+from shared.signing import is_refusal
+from shared.wire import mavlink
+
+_PARAM_TIMEOUT = 1.0  # s per attempt
+_PARAM_RETRIES = 3
+
+
+class ParamClient:
+    """The parameter protocol, client side: get, set (read back), list, store."""
+
+    # --- parameters --------------------------------------------------------------
+    def _param_exchange(self, name: str, request, what: str,
+                        accept: Callable[[object], bool] | None = None) -> object:
+        """Send ``request()`` until a PARAM_VALUE for ``name`` that ``accept``s comes.
+
+        Every ground station on the bus sees every PARAM_VALUE: one that does not
+        match (another station's set) is kept aside and only returned when nothing
+        better came after all retries. A refusal STATUSTEXT returns the unchanged
+        PARAM_VALUE that follows it, marked with ``_refusal``.
+        """
+        def pred(m) -> bool:
+            if not self._from_me(m):
+                return False
+            if m.get_type() == "PARAM_VALUE":
+                return wire.text_field(m.param_id) == name
+            return m.get_type() == "STATUSTEXT" and (
+                f"{what} {name} rejected" in m._text or f"parameter {name!r}" in m._text
+                or is_refusal(m._text, what)
+            )
+
+        w = self.link.expect(pred)
+        stray = None
+        try:
+            for _ in range(_PARAM_RETRIES):
+                self._send(request())
+                deadline = time.monotonic() + _PARAM_TIMEOUT
+                while (remaining := deadline - time.monotonic()) > 0:
+                    try:
+                        msg = w.q.get(timeout=remaining)
+                    except queue.Empty:
+                        break
+                    if msg.get_type() == "STATUSTEXT":
+                        # for a refused value the unchanged PARAM_VALUE follows: take it too
+                        try:
+                            follow = w.q.get(timeout=0.2)
+                            if follow.get_type() == "PARAM_VALUE":
+                                follow._refusal = msg._text
+                                return follow
+                        except queue.Empty:
+                            pass
+                        raise RejectedError(f"firmware {self.sysid}: {msg._text}")
+                    if accept is None or accept(msg):
+                        return msg
+                    stray = msg
+        finally:
+            self.link.unexpect(w)
+        if stray is not None:
+            return stray
+        raise LinkError(
+            f"no PARAM_VALUE for {name!r} from firmware {self.sysid} after {_PARAM_RETRIES} "
+            f"tries of {_PARAM_TIMEOUT:g} s"
+        )
+
+    def _decode_value(self, msg) -> float | int:
+        name = wire.text_field(msg.param_id)
+        self._types[name] = msg.param_type
+        return wire.param_from_wire(msg.param_value, msg.param_type)
+
+    def param_get(self, name: str) -> float | int:
+        """Current value of parameter ``name`` (int for INT32 parameters).
+
+        Raises
+        ------
+        RejectedError
+            Unknown parameter (the firmware's STATUSTEXT is the message).
+        LinkError
+            No answer.
+        """
+        _check_name(name)
+        enc = self.link.mav.param_request_read_encode
+        msg = self._param_exchange(
+            name, lambda: enc(self.sysid, wire.FW_COMPID, name.encode(), -1),
+            "PARAM_REQUEST_READ")
+        return self._decode_value(msg)
+
+    def param_set(self, name: str, value: float) -> float | int:
+        """Set ``name`` to ``value``; returns the value the firmware now holds.
+
+        Raises
+        ------
+        RejectedError
+            The firmware refused (NaN, out of range, unknown name, unsigned): its reason.
+        """
+        _check_name(name)
+        if name not in self._types:
+            try:
+                self.param_get(name)  # learn its type (INT32 values travel bytewise)
+            except RejectedError as exc:
+                raise RejectedError(f"firmware {self.sysid}: PARAM_SET {name} rejected: "
+                                    f"unknown parameter") from exc
+        ptype = self._types[name]
+        try:
+            wire_value = wire.param_to_wire(value, ptype)
+        except (TypeError, ValueError, OverflowError, struct.error) as exc:
+            raise RejectedError(f"{name}: cannot encode {value!r} as its type: {exc}") from exc
+        if ptype == mavlink.MAV_PARAM_TYPE_INT32 and isinstance(value, float) and (
+            not math.isfinite(value) or value != round(value)
+        ):
+            raise RejectedError(f"{name} is an integer parameter, got {value!r}")
+        enc = self.link.mav.param_set_encode
+        want = wire.param_from_wire(wire_value, ptype)
+        msg = self._param_exchange(
+            name, lambda: enc(self.sysid, wire.FW_COMPID, name.encode(), wire_value, ptype),
+            "PARAM_SET",
+            accept=lambda m: wire.param_from_wire(m.param_value, m.param_type) == want)
+        got = self._decode_value(msg)
+        if not (got == want):
+            reason = getattr(msg, "_refusal", None)
+            if reason:
+                raise RejectedError(f"firmware {self.sysid}: {reason} (value stays {got:g})")
+            raise RejectedError(
+                f"firmware {self.sysid}: PARAM_SET {name}: it holds {got:g}, not {want:g} "
+                f"(set by another ground station meanwhile?)")
+        return got
+
+    def param_list(self, timeout: float = 10.0) -> dict[str, float | int]:
+        """Every parameter, in index order (missing ones re-requested by index)."""
+        values: dict[int, tuple[str, float | int]] = {}
+        count = None
+
+        def pred(m) -> bool:
+            return self._from_me(m) and m.get_type() == "PARAM_VALUE"
+
+        w = self.link.expect(pred)
+        deadline = time.monotonic() + timeout
+        try:
+            self._send(self.link.mav.param_request_list_encode(self.sysid, wire.FW_COMPID))
+            while count is None or len(values) < count:
+                try:
+                    m = w.q.get(timeout=0.5)
+                except queue.Empty:
+                    if time.monotonic() > deadline:
+                        raise LinkError(
+                            f"param list from firmware {self.sysid}: got {len(values)} of "
+                            f"{count if count is not None else '?'} within {timeout:g} s"
+                        ) from None
+                    if count is None:
+                        self._send(self.link.mav.param_request_list_encode(
+                            self.sysid, wire.FW_COMPID))
+                    else:
+                        for i in range(count):
+                            if i not in values:
+                                self._send(self.link.mav.param_request_read_encode(
+                                    self.sysid, wire.FW_COMPID, b"", i))
+                    continue
+                count = m.param_count
+                if 0 <= m.param_index < count:
+                    values[m.param_index] = (wire.text_field(m.param_id), self._decode_value(m))
+        finally:
+            self.link.unexpect(w)
+        return dict(values[i] for i in sorted(values))
+
+    def params_save(self) -> None:
+        """MAV_CMD_PREFLIGHT_STORAGE p1=1: write the parameters to the firmware's store."""
+        self.command(mavlink.MAV_CMD_PREFLIGHT_STORAGE, 1)
+
+    def params_load(self) -> None:
+        """MAV_CMD_PREFLIGHT_STORAGE p1=0: reload the parameters from the firmware's store."""
+        self.command(mavlink.MAV_CMD_PREFLIGHT_STORAGE, 0)
+
+    def params_reset(self) -> None:
+        """MAV_CMD_PREFLIGHT_STORAGE p1=2: defaults, saved."""
+        self.command(mavlink.MAV_CMD_PREFLIGHT_STORAGE, 2)
+
+
+def _check_name(name: str) -> None:
+    if not isinstance(name, str) or not name or len(name) > 16:
+        raise GcsError(f"parameter name must be 1..16 characters, got {name!r}")

@@ -1,0 +1,36 @@
+"""One firmware reached through a link: parameters, commands and records together."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from ground_station.link.commands import CommandClient
+from ground_station.link.core import Link, Subscription
+from ground_station.link.logs import LogClient
+from ground_station.link.params import ParamClient
+
+
+class Vehicle(ParamClient, CommandClient, LogClient):
+    """One firmware reached through a :class:`Link`."""
+
+    def __init__(self, link: Link, sysid: int) -> None:
+        self.link = link
+        self.sysid = int(sysid)
+        self._types: dict[str, int] = {}
+
+    def __repr__(self) -> str:
+        return f"Vehicle(sysid={self.sysid})"
+
+    def _send(self, msg) -> None:
+        self.link.send(msg, self.sysid)
+
+    def _from_me(self, msg) -> bool:
+        return msg.get_srcSystem() == self.sysid
+
+    def messages(self, types: Iterable[str] | None = None, timeout: float | None = None):
+        """Iterate over this firmware's messages of ``types`` (see :meth:`Link.messages`)."""
+        return self.link.messages(types, self.sysid, timeout)
+
+    def subscribe(self, callback, types: Iterable[str] | None = None) -> Subscription:
+        """Telemetry callback for this firmware (see :meth:`Link.subscribe`)."""
+        return self.link.subscribe(callback, types, self.sysid)

@@ -24,8 +24,10 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from rich.console import Console
 
-from ground_station import monitor
-from ground_station.monitor import MonitorModel, render_text, sparkline
+from ground_station import telemetry as monitor
+from ground_station.controller_params import GAIN_PARAMS
+from ground_station.telemetry import MonitorModel, render_text, sparkline
+from ground_station.telemetry.live import emit_json
 from shared import wire
 
 M = wire.mavlink
@@ -112,7 +114,7 @@ def test_model_collects_samples_params_monitor_and_events():
     msgs += fw.msgs(
         M.MAVLink_param_value_message(b"CTL_MODE", wire.param_to_wire(1, 6), 6, 60, 0),
         *[M.MAVLink_param_value_message(name.encode(), val, 9, 60, i + 1)
-          for i, (name, val) in enumerate(zip(monitor.GAIN_PARAMS,
+          for i, (name, val) in enumerate(zip(GAIN_PARAMS,
                                               (175.6, 106.6, 169.4, 0.651, 0.168), strict=True))],
         M.MAVLink_named_value_float_message(5, b"LEAK_D4", 1.25e-5),
         M.MAVLink_named_value_float_message(5, b"LEAK_DEL", 42.0),
@@ -321,8 +323,8 @@ def test_json_line_is_valid_and_carries_new_events_once():
 
     model = _busy_model()
     out = io.StringIO()
-    seen = monitor._emit_json(model, out, model.now, 0)
-    seen = monitor._emit_json(model, out, model.now, seen)
+    seen = emit_json(model, out, model.now, 0)
+    seen = emit_json(model, out, model.now, seen)
     first, second = (json.loads(line) for line in out.getvalue().splitlines())
     assert [v["sysid"] for v in first["vehicles"]] == [1, 2]
     assert first["vehicles"][1]["alarm"] is True
@@ -497,7 +499,7 @@ def _without_clock(snapshot: dict) -> dict:
 @pytest.mark.slow
 def test_gcs_monitor_json_tlog_counts_and_replay(fwsim, tmp_path, capsys, monkeypatch):
     from ground_station.link import connect
-    from ground_station.tlog import message_counts
+    from ground_station.telemetry.tlog import message_counts
 
     tlog = tmp_path / "mon.tlog"
     proc = subprocess.Popen(
@@ -751,8 +753,8 @@ def test_progress_and_sample_rate_of_a_realtime_experiment(fwsim_factory):
 def test_frame_taps_chain_and_lose_nothing_when_one_leaves(tmp_path):
     from types import SimpleNamespace
 
-    from ground_station.tlog import read_tlog
-    from ground_station.tlog_writer import TlogWriter
+    from ground_station.telemetry.tlog import read_tlog
+    from ground_station.telemetry.tlog_writer import TlogWriter
 
     fw = Firmware(1)
     holder = SimpleNamespace(tlog=TlogWriter(tmp_path / "link.tlog"))  # a link's recorder slot

@@ -10,9 +10,9 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from ground_station import plots
 from ground_station.errors import GcsError
-from ground_station.tlog import read_tlog
+from ground_station.telemetry import plots
+from ground_station.telemetry.tlog import read_tlog
 from shared import wire
 from shared.records import RECORD_COLUMNS, Record, save_record
 

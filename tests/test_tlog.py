@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from ground_station.errors import GcsError
-from ground_station.tlog import (
+from ground_station.telemetry.tlog import (
     TlogError,
     TlogMessage,
     iter_tlog,

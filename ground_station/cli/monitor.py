@@ -7,7 +7,7 @@ ends it (for scripts and tests). ``--tlog FILE`` records what it saw.
 Replay: ``--replay FILE.tlog`` with ``--speed X`` (log seconds per wall
 second, ``inf`` for no waiting) or ``--step S`` (Enter advances S seconds of
 log time, ``q`` or end of input stops). The view is described in
-:mod:`ground_station.monitor`.
+:mod:`ground_station.telemetry`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ground_station import monitor
+from ground_station import telemetry as monitor
 from ground_station.cli import common
 from ground_station.errors import GcsError
 

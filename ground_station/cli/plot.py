@@ -2,7 +2,7 @@
 
 SOURCE is a record file (``.csv``/``.npz``), a ``.tlog``, or a record id
 (an integer) fetched from a firmware over the link. The figure panels are
-described in :mod:`ground_station.plots`.
+described in :mod:`ground_station.telemetry.plots`.
 """
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ground_station import plots
 from ground_station.cli import common
+from ground_station.telemetry import plots
 
 __all__ = ["add_parser", "run"]
 

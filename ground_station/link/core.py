@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from ground_station.errors import GcsError, LinkError
-from ground_station.tlog_writer import TlogWriter
+from ground_station.telemetry.tlog_writer import TlogWriter
 from shared import transport as _transport
 from shared import wire
 from shared.signing import enable_signing, load_key_file, signing_timestamp

@@ -5,7 +5,7 @@ frame preceded by its receive time, a big-endian ``uint64`` of microseconds
 since the Unix epoch. pymavlink's ``mavlogdump.py`` reads the same files; this
 module reads them through the same parser (:func:`pymavlink.mavutil.mavlink_connection`
 on a file name), so what ``gcs`` sees in a log is what ``mavlogdump.py`` counts.
-The writer lives in :mod:`ground_station.tlog_writer`.
+The writer lives in :mod:`ground_station.telemetry.tlog_writer`.
 
 Conventions
 -----------

@@ -134,7 +134,7 @@ def tlog_figure(items: list, *, sysid: int | None = None, title: str | None = No
 
     Parameters
     ----------
-    items : list of :class:`ground_station.tlog.TlogMessage`
+    items : list of :class:`ground_station.telemetry.tlog.TlogMessage`
     sysid : int, optional
         Only this firmware.
 
@@ -143,7 +143,7 @@ def tlog_figure(items: list, *, sysid: int | None = None, title: str | None = No
     PlotError
         The log holds no firmware telemetry (for ``sysid`` if given).
     """
-    from ground_station.tlog import samples_from_messages
+    from ground_station.telemetry.tlog import samples_from_messages
 
     per = samples_from_messages(items, sysid)
     per = {s: d for s, d in per.items() if d["t"].size or d["named"]}
@@ -269,7 +269,7 @@ def plot_record(rec: Record, out: str | os.PathLike, **kwargs: Any) -> Path:
 
 def plot_tlog(path: str | os.PathLike, out: str | os.PathLike, **kwargs: Any) -> Path:
     """Plot a tlog file to the PNG file ``out``."""
-    from ground_station.tlog import read_tlog
+    from ground_station.telemetry.tlog import read_tlog
 
     return save_figure(tlog_figure(read_tlog(path), **kwargs), out)
 

@@ -1,0 +1,219 @@
+"""``gcs monitor`` on a live link: the model fed from the link, a screen or JSON lines."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+import numpy as np
+from rich.console import Console, Group
+from rich.live import Live
+from rich.text import Text
+
+from ground_station.controller_params import GAIN_PARAMS
+from ground_station.telemetry.model import MonitorModel
+from ground_station.telemetry.screen import render
+from ground_station.telemetry.tap import FrameTap
+from shared import wire
+
+__all__ = ["MonitorRun", "param_ping", "run_monitor"]
+
+
+
+
+def emit_json(model: MonitorModel, out: TextIO, now: float, seen_events: int) -> int:
+    snap = _clean_nan(model.snapshot(now))
+    new = model.events_total - seen_events
+    snap["events"] = [e.to_json() for e in list(model.events)[-new:]] if new > 0 else []
+    out.write(json.dumps(snap, allow_nan=False, default=_json_default) + "\n")
+    out.flush()
+    return model.events_total
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
+
+
+def _clean_nan(obj: Any) -> Any:
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _clean_nan(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_clean_nan(v) for v in obj]
+    return obj
+
+
+def param_ping(link: Any, sysid: int, name: str = "FOPID_KP") -> None:
+    """Ask firmware ``sysid`` for one parameter without waiting for the answer.
+
+    The PARAM_VALUE that answers refreshes the view's gains and, paired with
+    this request in the model, gives the link latency.
+    """
+    link.send(
+        wire.mavlink.MAVLink_param_request_read_message(
+            sysid, wire.FW_COMPID, name.encode(), -1),
+        sysid,
+    )
+
+
+def _setup_vehicle(link: Any, sysid: int, samples: bool, notes: list[str],
+                   on_ready: Callable[[int], None] | None) -> None:
+    """Switch on the telemetry the screen needs and ask for the gains (own thread)."""
+    from ground_station.errors import GcsError
+
+    try:
+        vehicle = link.vehicle(sysid, timeout=5.0)
+        # mode and state at once, not at the next 1 Hz heartbeat
+        vehicle.request_message(wire.mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+        if samples:
+            vehicle.set_message_interval("DEBUG_FLOAT_ARRAY", 1000.0)
+        vehicle.set_message_interval("NAMED_VALUE_FLOAT", 1.0)
+        for name in GAIN_PARAMS:
+            param_ping(link, sysid, name)
+    except GcsError as exc:
+        notes.append(f"sys {sysid}: telemetry not switched on: {exc}")
+    if on_ready is not None:
+        on_ready(sysid)
+
+
+@dataclass
+class MonitorRun:
+    """What a monitor run leaves: the model, and how it was fed."""
+
+    model: MonitorModel
+    lines: int = 0
+    tap: FrameTap | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+@contextlib.contextmanager
+def _screen(console: Console | None, json_out: TextIO | None):
+    """A rich Live screen on ``console`` (None under ``--json``)."""
+    if json_out is not None:
+        yield None
+        return
+    console = console or Console()
+    with Live(console=console, auto_refresh=False, transient=False,
+              redirect_stdout=False, redirect_stderr=False) as live:
+        yield live
+    if not console.is_terminal:
+        # off a terminal rich prints the last screen once, without a final newline
+        console.line()
+
+
+def run_monitor(
+    link: Any,
+    *,
+    duration: float | None = None,
+    sysid: int | None = None,
+    json_out: TextIO | None = None,
+    console: Console | None = None,
+    refresh: float = 0.25,
+    json_interval: float = 1.0,
+    ping_interval: float = 1.0,
+    samples: bool = True,
+    tlog: Any = None,
+    model: MonitorModel | None = None,
+    stop: threading.Event | None = None,
+    on_ready: Callable[[int], None] | None = None,
+) -> MonitorRun:
+    """Watch the firmware on ``link`` until ``duration`` wall seconds have passed.
+
+    Every firmware the link finds (liveliness on zenoh, heartbeats on plain
+    MAVLink), or only ``sysid``, gets its sample batches and monitor values
+    switched on and its gains asked for; then the screen is redrawn every
+    ``refresh`` s (rich Live on ``console``), or, with ``json_out``, one JSON
+    line (:meth:`MonitorModel.snapshot` plus the new ``events``) is written
+    every ``json_interval`` s and once at the end.
+
+    Parameters
+    ----------
+    link : ground_station.link.Link
+        An open link; a :class:`FrameTap` is installed in it.
+    duration : float, optional
+        Wall seconds to run (None: until ``stop`` is set or Ctrl-C).
+    samples : bool
+        Switch on the full-rate sample batches (SET_MESSAGE_INTERVAL).
+    tlog : path, optional
+        Record to this tlog exactly the frames the monitor is fed (from the
+        moment it starts to its last screen), so ``run_replay`` of it rebuilds
+        the same model.
+    stop : threading.Event, optional
+        Set it to end the run (from another thread).
+    on_ready : callable, optional
+        Called with each firmware's sysid once its telemetry is switched on.
+    """
+    for name, value in (("refresh", refresh), ("json_interval", json_interval),
+                        ("ping_interval", ping_interval)):
+        if not (value > 0 and math.isfinite(value)):
+            raise ValueError(f"{name} must be a finite number of seconds > 0, got {value!r}")
+    if duration is not None and not (duration >= 0 and math.isfinite(duration)):
+        raise ValueError(f"duration must be a finite number of seconds >= 0, got {duration!r}")
+    model = model or MonitorModel(sysids=None if sysid is None else [sysid])
+    recorder = None
+    if tlog is not None:
+        from ground_station.telemetry.tlog_writer import TlogWriter
+
+        recorder = TlogWriter(tlog)
+    tap = FrameTap.install(link, recorder)
+    run = MonitorRun(model, tap=tap)
+    stop = stop or threading.Event()
+    started: set[int] = set()
+    t_start = time.monotonic()
+    next_json = t_start + json_interval
+    next_ping = t_start + ping_interval
+    seen_events = 0
+    with _screen(console, json_out) as live:
+        while True:
+            now_mono = time.monotonic()
+            for s in link.vehicles():
+                if s not in started and (sysid is None or s == sysid):
+                    started.add(s)
+                    threading.Thread(
+                        target=_setup_vehicle, args=(link, s, samples, run.notes, on_ready),
+                        daemon=True, name=f"monitor-setup-{s}").start()
+            if now_mono >= next_ping:
+                next_ping += ping_interval
+                for s in sorted(started):
+                    try:
+                        param_ping(link, s)
+                    except Exception as exc:  # a send failure shows as silence, not a crash
+                        run.notes.append(f"sys {s}: ping failed: {exc}")
+            done = stop.is_set() or (duration is not None and now_mono - t_start >= duration)
+            if done:
+                tap.freeze()
+            tap.drain(model)
+            now = time.time()
+            if live is not None:
+                live.update(_live_view(model, now, run.notes, live.console.width),
+                            refresh=True)
+            elif done or now_mono >= next_json:
+                next_json += json_interval
+                seen_events = emit_json(model, json_out, now, seen_events)
+                run.lines += 1
+            if done:
+                break
+            stop.wait(refresh)
+    tap.uninstall(link)
+    if not model.vehicles:
+        name = getattr(getattr(link, "transport", None), "name", "the link")
+        which = "firmware" if sysid is None else f"firmware sysid {sysid}"
+        run.notes.append(f"no {which} heard on {name} (is fwsim running? same "
+                         "--connect/--listen/--mavlink?)")
+    return run
+
+
+def _live_view(model: MonitorModel, now: float, notes: list[str], width: int) -> Group:
+    view = render(model, now, width=width)
+    if notes:
+        return Group(view, Text("\n".join(notes[-3:]), style="dim"))
+    return view

@@ -1,0 +1,439 @@
+"""The telemetry model: MAVLink messages in, a JSON-able view of every firmware out."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+from ground_station.controller_params import GAIN_PARAMS
+from shared import wire
+
+__all__ = [
+    "CTL_MODES",
+    "Event",
+    "LinkHealth",
+    "MAV_STATES",
+    "MonitorModel",
+    "SEVERITIES",
+    "TRACES",
+    "VehicleView",
+]
+
+
+#: controller modes (CTL_MODE)
+CTL_MODES = {0: "FOPID", 1: "QFT", 2: "PID", 3: "open loop"}
+
+
+#: firmware state from HEARTBEAT system_status (MAV_STATE)
+MAV_STATES = {
+    0: "uninit",
+    1: "boot",
+    2: "calibrating",
+    3: "standby",
+    4: "active",
+    5: "critical",
+    6: "emergency",
+    7: "poweroff",
+    8: "terminating",
+}
+
+
+#: STATUSTEXT severities (MAV_SEVERITY)
+SEVERITIES = {
+    0: "EMERG",
+    1: "ALERT",
+    2: "CRIT",
+    3: "ERROR",
+    4: "WARN",
+    5: "NOTICE",
+    6: "INFO",
+    7: "DEBUG",
+}
+
+
+#: traces kept per firmware (the sample-batch channels)
+TRACES = wire.SAMPLE_CHANNELS
+
+
+_ACK_RESULTS = {
+    0: "accepted",
+    1: "temporarily rejected",
+    2: "denied",
+    3: "unsupported",
+    4: "failed",
+    5: "in progress",
+    6: "cancelled",
+}
+
+
+@dataclass
+class LinkHealth:
+    """Link figures of one firmware, from message stamps and sequence numbers.
+
+    Attributes
+    ----------
+    frames : int
+        Messages received.
+    lost : int
+        Messages missing from the MAVLink sequence (per component, modulo 256).
+    latency_s : float or None
+        Last one-way latency estimate (half a request/reply round trip).
+    """
+
+    rate_window: float = 2.0
+    frames: int = 0
+    lost: int = 0
+    latency_s: float | None = None
+    rtt_s: float | None = None
+    _last_seq: dict[int, int] = field(default_factory=dict)
+    _stamps: deque = field(default_factory=deque)
+
+    def frame(self, t: float, compid: int, seq: int) -> None:
+        """Count one frame received at ``t`` with sequence number ``seq``."""
+        last = self._last_seq.get(compid)
+        if last is not None:
+            gap = (seq - last - 1) % 256
+            # a gap of 255 is a repeated or reordered frame, not 255 losses
+            if gap != 255:
+                self.lost += gap
+        self._last_seq[compid] = seq
+        self.frames += 1
+        self._stamps.append(t)
+        self._trim(t)
+
+    def _trim(self, now: float) -> None:
+        while self._stamps and self._stamps[0] < now - self.rate_window:
+            self._stamps.popleft()
+
+    def rate(self, now: float) -> float:
+        """Frames per second over the last ``rate_window`` seconds before ``now``."""
+        self._trim(now)
+        return len(self._stamps) / self.rate_window
+
+    @property
+    def loss_pct(self) -> float:
+        """Lost frames as a percentage of frames sent (received + lost)."""
+        total = self.frames + self.lost
+        return 100.0 * self.lost / total if total else 0.0
+
+
+@dataclass(frozen=True)
+class Event:
+    """One STATUSTEXT (or monitor-made) event."""
+
+    t: float
+    sysid: int
+    severity: int
+    text: str
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "t": self.t,
+            "sysid": self.sysid,
+            "severity": SEVERITIES.get(self.severity, str(self.severity)),
+            "text": self.text,
+        }
+
+
+@dataclass
+class VehicleView:
+    """What the monitor knows about one firmware."""
+
+    sysid: int
+    history: int
+    rate_window: float
+    first_seen: float = math.nan
+    last_seen: float = math.nan
+    last_heartbeat: float = math.nan
+    system_status: int | None = None
+    custom_mode: int | None = None
+    params: dict[str, float] = field(default_factory=dict)
+    exp_state: str = "idle"
+    exp_progress: float | None = None
+    exp_record: int | None = None
+    leak_d4: float | None = None
+    leak_del: float | None = None
+    alarm: bool = False
+    failsafe: bool = False
+    samples: int = 0
+    sample_time: float | None = None
+    batches_lost: int = 0
+    named: dict[str, float] = field(default_factory=dict)
+    health: LinkHealth = field(init=False)
+    traces: dict[str, deque] = field(init=False)
+    _next_usec: int | None = None
+
+    def __post_init__(self) -> None:
+        self.health = LinkHealth(rate_window=self.rate_window)
+        self.traces = {name: deque(maxlen=self.history) for name in TRACES}
+
+    @property
+    def ctl_mode(self) -> str:
+        mode = self.params.get("CTL_MODE")
+        if mode is None:
+            return "?"
+        return CTL_MODES.get(int(mode), f"mode {int(mode)}")
+
+    @property
+    def state(self) -> str:
+        if self.system_status is None:
+            return "?"
+        return MAV_STATES.get(self.system_status, str(self.system_status))
+
+    @property
+    def gains(self) -> list[float | None]:
+        return [self.params.get(name) for name in GAIN_PARAMS]
+
+    def last(self, name: str) -> float | None:
+        trace = self.traces[name]
+        return float(trace[-1]) if trace else None
+
+    def to_json(self, now: float) -> dict[str, Any]:
+        return {
+            "sysid": self.sysid,
+            "mode": self.ctl_mode,
+            "state": self.state,
+            "custom_mode": self.custom_mode,
+            "gains": self.gains,
+            "experiment": {
+                "state": self.exp_state,
+                "progress": self.exp_progress,
+                "record_id": self.exp_record,
+            },
+            "r_f": self.last("r_f"),
+            "y": self.last("y"),
+            "e_r": self.last("e_r"),
+            "u": self.last("u"),
+            "sample_time": self.sample_time,
+            "samples": self.samples,
+            "batches_lost": self.batches_lost,
+            "leak_d4": self.leak_d4,
+            "leak_del": self.leak_del,
+            "alarm": self.alarm,
+            "failsafe": self.failsafe,
+            "link": {
+                "frames": self.health.frames,
+                "frames_per_s": self.health.rate(now),
+                "lost": self.health.lost,
+                "loss_pct": self.health.loss_pct,
+                "latency_ms": None
+                if self.health.latency_s is None
+                else 1e3 * self.health.latency_s,
+                "rtt_ms": None if self.health.rtt_s is None else 1e3 * self.health.rtt_s,
+                "age_s": now - self.last_seen,
+            },
+        }
+
+
+def _text(value: Any) -> str:
+    if isinstance(value, bytes):
+        value = value.decode("utf-8", errors="replace")
+    return str(value).rstrip("\x00")
+
+
+class MonitorModel:
+    """The monitor's view of every firmware it hears, fed one message at a time.
+
+    Parameters
+    ----------
+    history : int
+        Samples kept per trace for the sparklines (1 kHz: 2000 = the last 2 s).
+    rate_window : float
+        Seconds over which frames/s is counted.
+    max_events : int
+        STATUSTEXT events kept.
+    sysids : iterable of int, optional
+        Only these firmware (default: every firmware heard).
+    """
+
+    def __init__(
+        self,
+        *,
+        history: int = 2000,
+        rate_window: float = 2.0,
+        max_events: int = 200,
+        sysids: Iterable[int] | None = None,
+    ) -> None:
+        if not isinstance(history, int) or history < 1:
+            raise ValueError(f"history must be an integer >= 1 samples, got {history!r}")
+        if not (rate_window > 0):
+            raise ValueError(f"rate_window must be > 0 seconds, got {rate_window!r}")
+        if not isinstance(max_events, int) or max_events < 1:
+            raise ValueError(f"max_events must be an integer >= 1, got {max_events!r}")
+        self.history = history
+        self.rate_window = float(rate_window)
+        self.vehicles: dict[int, VehicleView] = {}
+        self.events: deque[Event] = deque(maxlen=max_events)
+        self.events_total = 0
+        self.counts: dict[str, int] = {}
+        self.now = math.nan
+        self.sysids = None if sysids is None else set(sysids)
+        self._pending: dict[tuple[int, str], float] = {}
+        self._text_parts: dict[tuple[int, int], list[bytes]] = {}
+
+    def vehicle(self, sysid: int) -> VehicleView:
+        """The view of firmware ``sysid`` (created on first use)."""
+        view = self.vehicles.get(sysid)
+        if view is None:
+            view = VehicleView(sysid, self.history, self.rate_window)
+            self.vehicles[sysid] = view
+        return view
+
+    def event(self, t: float, sysid: int, severity: int, text: str) -> None:
+        """Append an event to the pane."""
+        self.events.append(Event(t, sysid, severity, text))
+        self.events_total += 1
+
+    def feed(self, msg: Any, t: float) -> None:
+        """Take one message received at ``t`` (seconds; wall clock or tlog stamps).
+
+        Firmware messages (compid 1, sysid 1..250) update that firmware's view;
+        the ground station's own (sysid 255) only open latency requests; other
+        components, ``BAD_DATA`` and unknown ids are ignored.
+        """
+        kind = msg.get_type()
+        if kind in ("BAD_DATA", "UNKNOWN"):
+            return
+        sysid = msg.get_srcSystem()
+        compid = msg.get_srcComponent()
+        if sysid == wire.GCS_SYSID:
+            self._from_gcs(kind, msg, t)
+            return
+        if compid != wire.FW_COMPID or not 1 <= sysid <= 250:
+            return
+        if self.sysids is not None and sysid not in self.sysids:
+            return
+        self.now = t if math.isnan(self.now) else max(self.now, t)
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        v = self.vehicle(sysid)
+        if math.isnan(v.first_seen):
+            v.first_seen = t
+        v.last_seen = t
+        v.health.frame(t, compid, msg.get_seq())
+        handler = getattr(self, f"_on_{kind.lower()}", None)
+        if handler is not None:
+            handler(v, msg, t)
+
+    def feed_all(self, items: Iterable[tuple[Any, float]]) -> None:
+        """Feed ``(msg, t)`` pairs in order."""
+        for msg, t in items:
+            self.feed(msg, t)
+
+    def _from_gcs(self, kind: str, msg: Any, t: float) -> None:
+        # Remember when a ground station asked for a parameter, to time the answer.
+        if kind == "PARAM_REQUEST_READ":
+            self._pending[(int(msg.target_system), _text(msg.param_id))] = t
+
+    # --- per-message handlers -----------------------------------------------------
+
+    def _on_heartbeat(self, v: VehicleView, msg: Any, t: float) -> None:
+        v.last_heartbeat = t
+        v.custom_mode = int(msg.custom_mode)
+        if msg.base_mode & wire.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            # the firmware reports CTL_MODE as its custom mode
+            v.params["CTL_MODE"] = float(msg.custom_mode)
+        previous = v.system_status
+        v.system_status = int(msg.system_status)
+        # The firmware holds position in failsafe and says so as MAV_STATE_CRITICAL.
+        failsafe = v.system_status in (5, 6)
+        if failsafe != v.failsafe and previous is not None:
+            self.event(t, v.sysid, 4 if failsafe else 6,
+                       "failsafe entered" if failsafe else "failsafe cleared")
+        v.failsafe = failsafe
+
+    def _on_param_value(self, v: VehicleView, msg: Any, t: float) -> None:
+        name = _text(msg.param_id)
+        try:
+            value = wire.param_from_wire(msg.param_value, msg.param_type)
+        except ValueError:
+            value = float(msg.param_value)
+        v.params[name] = float(value)
+        sent = self._pending.pop((v.sysid, name), None)
+        if sent is not None and t >= sent:
+            v.health.rtt_s = t - sent
+            v.health.latency_s = v.health.rtt_s / 2
+
+    def _on_command_ack(self, v: VehicleView, msg: Any, t: float) -> None:
+        if msg.command != wire.CMD_RUN_EXPERIMENT:
+            return
+        result = int(msg.result)
+        if result == 5:  # IN_PROGRESS
+            v.exp_state = "running"
+            v.exp_progress = float(msg.progress) if msg.progress <= 100 else None
+        elif result == 0:
+            v.exp_state = "done"
+            v.exp_progress = 100.0
+            v.exp_record = int(msg.result_param2)
+        else:
+            v.exp_state = _ACK_RESULTS.get(result, f"result {result}")
+
+    def _on_debug_float_array(self, v: VehicleView, msg: Any, t: float) -> None:
+        decoded = wire.unpack_samples(msg)
+        if decoded is None:
+            return
+        times, channels = decoded
+        n = times.size
+        if n == 0:
+            return
+        # Batches tile simulated time (time_usec of the next = end of this one);
+        # a jump forward is lost batches, a jump back is a new experiment.
+        usec = int(msg.time_usec)
+        if v._next_usec is not None and usec > v._next_usec:
+            missing = (usec - v._next_usec) // 1000
+            v.batches_lost += int(math.ceil(missing / wire.SAMPLES_PER_BATCH))
+        v._next_usec = usec + 1000 * n
+        for name in TRACES:
+            v.traces[name].extend(channels[name].tolist())
+        v.samples += n
+        v.sample_time = float(times[-1])
+
+    def _on_named_value_float(self, v: VehicleView, msg: Any, t: float) -> None:
+        name = _text(msg.name)
+        value = float(msg.value)
+        v.named[name] = value
+        if name == "LEAK_D4":
+            v.leak_d4 = value
+        elif name == "LEAK_DEL":
+            v.leak_del = value
+
+    def _on_statustext(self, v: VehicleView, msg: Any, t: float) -> None:
+        text = self._assemble(v.sysid, msg)
+        if text is None:
+            return
+        lower = text.lower()
+        # The on-board monitor's events read "LKM ALARM leakage suspected: ..." and
+        # "LKM alarm cleared: ..." (firmware_sim.leak_monitor.LeakMonitor).
+        if "alarm" in lower and ("lkm" in lower or "leak" in lower):
+            v.alarm = "clear" not in lower
+        if "failsafe" in lower:
+            v.failsafe = not any(w in lower for w in ("clear", "exit", "left", "off", "end"))
+        self.event(t, v.sysid, int(msg.severity), text)
+
+    def _assemble(self, sysid: int, msg: Any) -> str | None:
+        """Join a long STATUSTEXT sent in 50-byte chunks sharing an ``id`` (None until done)."""
+        raw = msg.text if isinstance(msg.text, bytes) else str(msg.text).encode()
+        raw = raw.rstrip(b"\x00")
+        if not getattr(msg, "id", 0):
+            return _text(raw)
+        key = (sysid, int(msg.id))
+        parts = self._text_parts.setdefault(key, [])
+        parts.append(raw)
+        if len(raw) < 50:
+            del self._text_parts[key]
+            return _text(b"".join(parts))
+        return None
+
+    # --- output ----------------------------------------------------------------------
+
+    def snapshot(self, now: float | None = None) -> dict[str, Any]:
+        """The whole view as a JSON-able dict (what ``--json`` prints)."""
+        now = self.now if now is None else now
+        return {
+            "t": now,
+            "vehicles": [self.vehicles[s].to_json(now) for s in sorted(self.vehicles)],
+            "events_total": self.events_total,
+            "counts": dict(sorted(self.counts.items())),
+        }

@@ -3,7 +3,8 @@
 Conventions: time ``t`` in s (1-D float array, usually the tick times
 ``k * 1e-3``), ``amplitude`` in m, result in m with the shape of ``t``. Profile
 ids follow RUN_EXPERIMENT p1 (design.md): 0 step, 1 alternating step,
-2 random step, 3 sine, 4 variable step (thesis Fig. 6.1). Profile 5 (special:
+2 random step, 3 sine, 4 variable step (thesis Fig. 6.1), 6 chirp (a logarithmic
+sine sweep for identification, appendix B). Profile 5 (special:
 ``r - y`` of an earlier record, the IFT special experiment) needs a record and is
 built by the engine, not here.
 """
@@ -22,6 +23,8 @@ __all__ = [
     "sine",
     "variable_step",
     "VARIABLE_STEP_LEVELS",
+    "chirp",
+    "CHIRP_BAND",
     "reference",
 ]
 
@@ -101,6 +104,40 @@ def variable_step(t: np.ndarray, amplitude: float, hold: float = 2.0) -> np.ndar
     return float(amplitude) * levels[idx]
 
 
+#: Band of the chirp (profile 6), rad/s: from below the loop's crossover (~40 rad/s) to
+#: past the servovalve (630 rad/s) and the hydraulic resonance (~440 rad/s at the
+#: reference plant), so that both the phase and the gain crossover of a loop are excited.
+CHIRP_BAND = (1.0, 1000.0)
+
+
+def chirp(t: np.ndarray, amplitude: float, duration: float | None = None,
+          band: tuple[float, float] = CHIRP_BAND) -> np.ndarray:
+    """Logarithmic sine sweep over ``band`` whose amplitude rises with its frequency.
+
+    ``w(t) = w0 (w1/w0)^(t/T)`` (T = ``duration``, default the span of ``t``), phase
+    ``int_0^t w``, starting at 0; amplitude ``amplitude * sqrt(w(t)/w1)``, i.e. the full
+    amplitude at the top of the band. Why it rises: an integrating plant (a valve-driven
+    cylinder in open loop) answers a constant-amplitude sweep with a displacement falling
+    as 1/w, below one encoder count at the resonance; with the sqrt(w) rise it falls as
+    w^-1/2 only, while the low-frequency start stays small enough not to run the piston
+    into its stops. Times past T hold the top frequency.
+    """
+    t = _check(t, amplitude, "chirp")
+    w0, w1 = (float(b) for b in band)
+    if not (np.isfinite(w0) and np.isfinite(w1) and 0 < w0 < w1):
+        raise ValueError(f"chirp: expected a band 0 < w0 < w1 rad/s, got {band}")
+    span = float(duration) if duration is not None else (float(t[-1] - t[0]) if t.size > 1
+                                                       else 1.0)
+    _positive(span, "duration", "chirp")
+    k = np.log(w1 / w0)
+    tau = np.clip(t / span, 0.0, None)
+    frac = np.minimum(tau, 1.0)
+    w = w0 * np.exp(k * frac)
+    # phase: integral of w; past T it runs on at w1
+    phase = w0 * span / k * (np.exp(k * frac) - 1.0) + w1 * span * (tau - frac)
+    return float(amplitude) * np.sqrt(w / w1) * np.sin(phase)
+
+
 #: Profile id -> generator(t, amplitude, seed).
 PROFILES: dict[int, Callable[[np.ndarray, float, int], np.ndarray]] = {
     0: lambda t, a, seed: step(t, a),
@@ -108,6 +145,8 @@ PROFILES: dict[int, Callable[[np.ndarray, float, int], np.ndarray]] = {
     2: lambda t, a, seed: random_step(t, a, seed),
     3: lambda t, a, seed: sine(t, a),
     4: lambda t, a, seed: variable_step(t, a),
+    6: lambda t, a, seed: chirp(t, a, duration=float(t[-1] + (t[1] - t[0])) if t.size > 1
+                                else None),
 }
 
 
@@ -117,7 +156,7 @@ def reference(profile: int, t: np.ndarray, amplitude: float, seed: int = 0) -> n
     Parameters
     ----------
     profile
-        0 step, 1 alternating step, 2 random step, 3 sine, 4 variable step.
+        0 step, 1 alternating step, 2 random step, 3 sine, 4 variable step, 6 chirp.
     t
         Tick times, s (1-D).
     amplitude

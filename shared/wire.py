@@ -78,6 +78,7 @@ PROFILES: dict[int, str] = {
     3: "sine",
     4: "variable_step",
     5: "special",
+    6: "chirp",
 }
 PROFILE_IDS: dict[str, int] = {name: pid for pid, name in PROFILES.items()}
 

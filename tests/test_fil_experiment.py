@@ -69,6 +69,25 @@ def test_leak_override_and_special_profile(link) -> None:
     np.testing.assert_array_equal(special.columns["r"], r_expected)
 
 
+def test_open_loop_chirp_takes_volts_and_closed_loop_refuses_them(link) -> None:
+    """Profile 6 (identification): 3 V in open loop runs and equals the in-process
+    simulation; the same 3 as metres in closed loop is refused with its reason."""
+    v = link.vehicle()
+    v.param_set("CTL_MODE", 3)
+    rid = v.run_experiment("chirp", 3.0, 2.0)
+    rec = v.fetch_record(rid)
+    assert not rec.meta["aborted"] and rec.meta["profile_name"] == "chirp"
+    assert np.max(np.abs(rec.columns["u"])) == pytest.approx(3.0 * np.sqrt(
+        1.0 * (1000.0 / 1.0) ** (1999 / 2000) / 1000.0), rel=0.02)
+    ref = _in_process(rec.meta["params"], (6, 3.0, 2.0, 0.0, 0, 0, math.nan))
+    assert np.array_equal(rec.columns["y"], ref["y"])
+    v.param_set("CTL_MODE", 0)
+    with pytest.raises(GcsError, match=r"\|a\| <= 0.3 m in closed loop"):
+        v.run_experiment("chirp", 3.0, 2.0)
+    with pytest.raises(GcsError, match=r"\|a\| <= 10 V"):
+        v.run_experiment("chirp", 12.0, 2.0)
+
+
 def test_log_list_and_missing_record(link) -> None:
     v = link.vehicle()
     rid = v.run_experiment(0, 0.002, 0.5)

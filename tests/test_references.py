@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 
 from firmware_sim.references import (
+    CHIRP_BAND,
     VARIABLE_STEP_LEVELS,
     alternating_step,
+    chirp,
     random_step,
     reference,
     sine,
@@ -55,10 +57,33 @@ def test_variable_step_levels_and_repeat():
     assert np.all(np.abs(r) <= A)
 
 
+def test_chirp_sweeps_its_band_with_the_amplitude_rising_as_sqrt_w():
+    t = np.arange(8000) * 1e-3
+    r = chirp(t, 2.0, duration=8.0)
+    assert np.array_equal(reference(6, t, 2.0), r)  # the profile spans its own record
+    w0, w1 = CHIRP_BAND
+    # instantaneous frequency from the zero crossings, against w0 (w1/w0)^(t/T)
+    z = np.flatnonzero(np.diff(np.signbit(r)))
+    tz = t[z] + 1e-3 * r[z] / (r[z] - r[z + 1])  # crossings, linearly interpolated
+    w_meas = np.pi / np.diff(tz)  # half a period between crossings
+    w_true = w0 * (w1 / w0) ** (0.5 * (tz[1:] + tz[:-1]) / 8.0)
+    mid = (w_true > 5) & (w_true < 500)
+    assert np.max(np.abs(w_meas[mid] / w_true[mid] - 1)) < 0.05
+    # amplitude: the envelope follows 2 sqrt(w/w1), full at the top of the band
+    last = r[-200:]
+    assert np.max(np.abs(last)) == pytest.approx(2.0, rel=0.01)
+    early = r[(t > 2.0) & (t < 2.5)]  # w ~ 6-9 rad/s: one slow half wave at least
+    w_early = w0 * (w1 / w0) ** (2.5 / 8.0)
+    assert np.max(np.abs(early)) <= 2.0 * np.sqrt(w_early / w1) * 1.001
+    assert r[0] == 0.0
+
+
 def test_reference_rejects_bad_input():
     with pytest.raises(ValueError, match="profile 5 .* built by the engine"):
         reference(5, T, A)
-    with pytest.raises(ValueError, match=r"expected a profile id in \[0, 1, 2, 3, 4\].*got 9"):
+    with pytest.raises(ValueError, match="band"):
+        chirp(T, A, band=(10.0, 1.0))
+    with pytest.raises(ValueError, match=r"expected a profile id in \[0, 1, 2, 3, 4, 6\].*got 9"):
         reference(9, T, A)
     with pytest.raises(ValueError, match="1-D time array"):
         step(np.zeros((3, 3)), A)

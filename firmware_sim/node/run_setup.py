@@ -17,13 +17,24 @@ from shared import wire
 from shared.records import Record
 
 
+#: largest |p2| of RUN_EXPERIMENT, m (half the stroke is 0.305 m)
+MAX_AMPLITUDE_M = 0.3
+#: largest |p2| of the chirp profile, V: the valve command's range (open loop)
+CHIRP_MAX_V = 10.0
+
+
 def run_args(p: tuple) -> dict:
     """Check RUN_EXPERIMENT's seven params; a ValueError says which one is wrong."""
     profile, amplitude, duration, esyn, seed, source, leak = (float(x) for x in p)
     if profile not in wire.PROFILES:
         raise ValueError(f"p1 profile must be one of {sorted(wire.PROFILES)}, got {profile:g}")
-    if not (math.isfinite(amplitude) and abs(amplitude) <= 0.3):
-        raise ValueError(f"p2 amplitude must be finite, |a| <= 0.3 m, got {amplitude:g}")
+    # the chirp (identification, open loop) takes volts up to the valve's 10 V; in closed
+    # loop its amplitude is metres and setup_from_params holds it to the stroke's 0.3 m
+    a_max = CHIRP_MAX_V if int(profile) == wire.PROFILE_IDS["chirp"] else MAX_AMPLITUDE_M
+    if not (math.isfinite(amplitude) and abs(amplitude) <= a_max):
+        unit = "V (open loop) or m" if a_max == CHIRP_MAX_V else "m"
+        raise ValueError(f"p2 amplitude must be finite, |a| <= {a_max:g} {unit}, "
+                         f"got {amplitude:g}")
     if not (math.isfinite(duration) and 0 < duration <= 3600):
         raise ValueError(f"p3 duration must be in (0, 3600] s, got {duration:g}")
     if not (math.isfinite(esyn) and -100 < esyn < 100):
@@ -126,6 +137,9 @@ def setup_from_params(params: dict, p: tuple, load_record: Callable[[int], Recor
 
     args = run_args(p)
     kwargs = setup_kwargs(params, args)
+    if kwargs["mode"] != 3 and abs(args["amplitude"]) > MAX_AMPLITUDE_M:
+        raise ValueError(f"p2 amplitude must be |a| <= {MAX_AMPLITUDE_M:g} m in closed loop "
+                         f"(CTL_MODE {kwargs['mode']}), got {args['amplitude']:g}")
     if args["profile"] == 5:
         src = load_record(args["source_record"])
         kwargs["special"] = (src.columns["r"], src.columns["y"])

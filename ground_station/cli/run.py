@@ -24,7 +24,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "run", help="run one experiment (RUN_EXPERIMENT) and fetch its record",
         description="Run one experiment on the firmware, wait with progress, download the "
         "record over the MAVLink log protocol (CRC-checked) and optionally save it.")
-    p.add_argument("profile", help=f"profile name or id: {', '.join(PROFILE_IDS)} (0..5)")
+    p.add_argument("profile", help=f"profile name or id: {', '.join(PROFILE_IDS)} (0..6)")
     p.add_argument("--amplitude", type=float, default=0.005, help="m (default 0.005)")
     p.add_argument("--duration", type=float, default=5.0, help="s (default 5)")
     p.add_argument("--esyn", type=float, default=0.0, help="synthetic error, %% of reference")

@@ -55,10 +55,11 @@ __all__ = [
     "PROFILE_SINE",
     "PROFILE_VARIABLE",
     "PROFILE_SPECIAL",
+    "PROFILE_CHIRP",
 ]
 
 PROFILE_STEP, PROFILE_ALTERNATING, PROFILE_RANDOM, PROFILE_SINE = 0, 1, 2, 3
-PROFILE_VARIABLE, PROFILE_SPECIAL = 4, 5
+PROFILE_VARIABLE, PROFILE_SPECIAL, PROFILE_CHIRP = 4, 5, 6
 
 #: the firmware parameters of rho = [Kp, Ki, Kd, lambda, mu]
 #: parameters every experiment sets (defaults of firmware_sim/params.py)

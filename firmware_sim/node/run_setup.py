@@ -16,7 +16,6 @@ from firmware_sim.params import TABLE, ParamStore
 from shared import wire
 from shared.records import Record
 
-
 #: largest |p2| of RUN_EXPERIMENT, m (half the stroke is 0.305 m)
 MAX_AMPLITUDE_M = 0.3
 #: largest |p2| of the chirp profile, V: the valve command's range (open loop)

@@ -58,7 +58,8 @@ def test_fwsim_rejects_bad_clock() -> None:
 
 
 #: the least each command needs after its name to parse
-_MINIMAL_ARGV: dict[str, list[str]] = {"params": ["list"], "run": ["step"], "plot": ["x.csv"]}
+_MINIMAL_ARGV: dict[str, list[str]] = {"params": ["list"], "run": ["step"], "plot": ["x.csv"],
+                                     "export": ["c", "--out", "x"]}
 
 
 @pytest.mark.parametrize("command", sorted(COMMANDS))

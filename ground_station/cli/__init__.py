@@ -34,6 +34,7 @@ COMMANDS: dict[str, str] = {
     "monitor": "monitor",
     "plot": "plot",
     "router": "router",
+    "export": "export",
 }
 
 

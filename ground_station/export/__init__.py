@@ -1,0 +1,29 @@
+"""Export the firmware's fixed-point controller as portable, integer-only C99.
+
+Public catalogue (one concept per module):
+
+- ``sources``: :class:`ControllerSource`, the controller as the firmware's
+  parameter table, from a firmware (:func:`from_vehicle`), a ``design.json``
+  (:func:`from_design`) or gains (:func:`from_gains`).
+- ``tables``: :func:`build_fx`, the integer tables read out of the engine's own
+  realisations (:class:`FxController`).
+- ``bounds``: :func:`worst_case`, the range of every node from the coefficients.
+- ``c_text`` / ``c_doc``: the C text of ``ctl_fx.h`` / ``ctl_fx.c`` and its comment block.
+- ``harness`` / ``vectors``: ``main.c``, ``Makefile``, ``README.md`` and the
+  engine's check vectors for ``make check``.
+- ``writer``: :func:`write_export`, the whole folder.
+- ``toolchain`` / ``driver``: compile an export with the system C compiler and
+  call it through ctypes (tests, bench).
+"""
+
+from ground_station.export.sources import (
+    ControllerSource,
+    from_design,
+    from_gains,
+    from_params,
+    from_vehicle,
+)
+from ground_station.export.writer import write_export
+
+__all__ = ["ControllerSource", "from_design", "from_gains", "from_params", "from_vehicle",
+           "write_export"]

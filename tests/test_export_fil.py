@@ -162,7 +162,7 @@ def _closed_loop(setup, ctl) -> dict[str, np.ndarray]:
 
 @pytest.mark.parametrize("name", CLOSED_LOOP)
 def test_plant_driven_by_the_c_controller_gives_the_fwsim_record(runs, name):
-    from firmware_sim.node import setup_from_params
+    from firmware_sim.node.run_setup import setup_from_params
 
     rec, folder, _, sent = runs[name]
     # the firmware's parameters at run time and the command's float32 arguments

@@ -211,7 +211,7 @@ def controller_kwargs(source: ControllerSource) -> dict[str, Any]:
     :func:`firmware_sim.engine.make_setup` builds the controller, prefilter and
     synthetic error from).
     """
-    from firmware_sim.node import setup_kwargs
+    from firmware_sim.node.run_setup import setup_kwargs
 
     args = {"profile": 0, "amplitude": 0.0, "duration": 1.0, "esyn_pct": source.esyn_pct,
             "seed": 0}

@@ -8,10 +8,18 @@ Prints
                                            scipy.signal.sosfilt over the whole array,
                                            per sample
     bench: control_sosfilt_ratio = R x     sosfilt time over the fixed-point tick time
+    bench: control_tick_ns_c = N ns        the same tick as `gcs export c` writes it
+                                           (ctl_fx_step_q, cc -O2), called in a C loop
+                                           and timed in C, per tick
+    bench: control_tick_c_ratio = R x      control_tick_ns over control_tick_ns_c
 
 The fixed-point figure is sample by sample as the firmware runs it (state carried
 tick to tick); sosfilt is vectorised over the whole record, so the ratio is the
 price of the integer arithmetic and the per-tick structure. Target: <= 1000 ns.
+The C step (the physical reference for one tick on this CPU) runs the same
+integer tables on the same inputs and gives the same commands (checked here);
+it also does the valve clamp and the anti-windup test, which the numba loop
+leaves out. Without a C compiler the two C figures are left out (said on stderr).
 Usage: ``python bench/control.py [--seconds S] [--mode M] [--json]``.
 """
 
@@ -25,8 +33,12 @@ import numpy as np
 import scipy.signal as ss
 from numba import njit
 
-from firmware_sim.control.controllers import PREFILTER_THESIS, build_controller, build_prefilter
+from firmware_sim.control.controllers import PREFILTER_THESIS
 from firmware_sim.control.fixedpoint import POS_SCALE, apply_gain, fx_step, quantize_gain, sat_add
+from ground_station.export import from_gains, write_export
+from ground_station.export.driver import CtlFx
+from ground_station.export.tables import engine_setup
+from ground_station.export.toolchain import build_library, find_cc
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _figures import best_seconds, report, with_units  # noqa: E402  (bench/ is not a package)
@@ -50,18 +62,44 @@ def _sos(real):
     return out
 
 
+#: synthetic error of the benchmark, percent
+ESYN_PCT = 20.0
+
+
+def _c_tick_ns(source, r, y, want, repeats: int) -> float | None:
+    """The exported C step over ``r, y``, timed in C (ns per tick); None without a compiler."""
+    import tempfile
+
+    if find_cc() is None:
+        print("bench/control.py: no C compiler (cc, gcc, clang or $CC): control_tick_ns_c "
+              "left out", file=sys.stderr)
+        return None
+    with tempfile.TemporaryDirectory(prefix="ctl_fx_bench") as folder:
+        write_export(source, folder)
+        ctl = CtlFx(build_library(folder))
+        ctl.reset()
+        u, _ = ctl.run_q(r, y)
+        if not np.array_equal(u, want):
+            raise AssertionError("the C step and the numba tick disagree: not the same tick")
+        # one more run than counted: the first warms caches and the branch predictor
+        return ctl.bench_ns(r, y, repeats + 1)
+
+
 def measure(seconds: float = 60.0, mode: int = 0, repeats: int = 5) -> dict[str, float]:
     """Time ``seconds`` of 1 kHz ticks; best of ``repeats``."""
     n = int(seconds * 1000)
-    pf = build_prefilter(*PREFILTER_THESIS)
-    ctl = build_controller(mode)
+    # the prefilter and controller the firmware builds from its parameters, so the C
+    # export below has exactly these tables
+    source = from_gains(None, PREFILTER_THESIS, mode=mode, esyn_pct=ESYN_PCT)
+    setup = engine_setup(source, duration=0.001)
+    pf, ctl = setup.prefilter, setup.controller
     t = np.arange(n) / 1000.0
     r_m = 0.005 * np.sign(np.sin(2 * np.pi * 0.25 * t))
     y_m = 32e-6 * np.round(0.9 * r_m / 32e-6)
     r = np.round(r_m * POS_SCALE).astype(np.int64)
     y = np.round(y_m * POS_SCALE).astype(np.int64)
     out = np.zeros(n, dtype=np.int64)
-    es_m, es_e = quantize_gain(-0.2)
+    es_m, es_e = quantize_gain(-ESYN_PCT / 100.0)
     # one more call than counted: the first compiles or loads the cache
     best = best_seconds(
         _ticks, repeats + 1,
@@ -78,14 +116,19 @@ def measure(seconds: float = 60.0, mode: int = 0, repeats: int = 5) -> dict[str,
 
     best_f = best_seconds(sosfilt_loop, repeats)
     sos_ns = best_f / n * 1e9
-    return {
+    figures = {
         "control_tick_ns": fixed_ns,
         "control_sosfilt_ns": sos_ns,
         "control_sosfilt_ratio": sos_ns / fixed_ns,
     }
+    c_ns = _c_tick_ns(source, r, y, out, repeats)
+    if c_ns is not None:
+        figures.update(control_tick_ns_c=c_ns, control_tick_c_ratio=fixed_ns / c_ns)
+    return figures
 
 
-UNITS = {"control_tick_ns": "ns", "control_sosfilt_ns": "ns", "control_sosfilt_ratio": "x"}
+UNITS = {"control_tick_ns": "ns", "control_sosfilt_ns": "ns", "control_sosfilt_ratio": "x",
+         "control_tick_ns_c": "ns", "control_tick_c_ratio": "x"}
 
 
 def main(argv: list[str] | None = None) -> int:

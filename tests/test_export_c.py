@@ -192,6 +192,24 @@ def test_integer_only_and_nothing_but_stdint(exported):
             run_cc(["-mgeneral-regs-only", "-c", "-o", str(out / "neg.o"), str(neg)], cc)
 
 
+def test_builds_for_an_fpu_less_cortex_m0(exported):
+    # the target the issue names: Thumb-1, soft float. Only the 64-bit integer helpers
+    # of libgcc may be called (no floating-point routine, no libc)
+    _, out, _ = exported
+    cc, nm = shutil.which("arm-none-eabi-gcc"), shutil.which("arm-none-eabi-nm")
+    if not (cc and nm):
+        pytest.skip("no arm-none-eabi-gcc/nm (Debian: gcc-arm-none-eabi): Cortex-M0 build "
+                    "not checked here")
+    obj = out / "m0.o"
+    run_cc([*CFLAGS, "-mcpu=cortex-m0", "-mthumb", "-mfloat-abi=soft", "-ffreestanding",
+            "-c", "-o", str(obj), str(out / "ctl_fx.c")], cc)
+    undefined = subprocess.run([nm, "-u", str(obj)], capture_output=True, text=True,
+                               check=True).stdout.split()
+    names = [u for u in undefined if u != "U"]
+    assert all(re.fullmatch(r"__aeabi_(lmul|llsr|lasr|llsl|ldivmod|uldivmod)", u)
+               for u in names), names
+
+
 def test_comment_block_states_design_formats_and_ranges(exported):
     name, out, data = exported
     text = (out / "ctl_fx.c").read_text()

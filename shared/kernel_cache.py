@@ -7,14 +7,18 @@ cache folder by a digest of every module that uses numba makes any such edit
 start a fresh cache, so a stale kernel can never run.
 
 :func:`configure` must run before the first ``@njit(cache=True)`` decoration;
-the project's package ``__init__`` files call it.
+the project's package ``__init__`` files call it. It does not import numba itself
+(270 ms, and most ``gcs`` commands never compute): it points the cache right
+after numba's first import, from an import hook, or at once when numba is loaded.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import os
 import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -51,8 +55,16 @@ def cache_dir(root: Path = _ROOT) -> Path:
     return Path(base) / digest.hexdigest()[:16]
 
 
-def configure() -> Path:
-    """Point numba's cache at :func:`cache_dir` and drop caches of older sources."""
+def configure() -> None:
+    """Point numba's cache at :func:`cache_dir`: now if numba is loaded, else when it loads."""
+    if "numba" in sys.modules:
+        _apply()
+    elif not any(isinstance(f, _AfterNumbaImport) for f in sys.meta_path):
+        sys.meta_path.insert(0, _AfterNumbaImport())
+
+
+def _apply() -> Path:
+    """Set numba's CACHE_DIR to :func:`cache_dir` and drop caches of older sources."""
     import numba.core.config
 
     folder = cache_dir()
@@ -70,3 +82,36 @@ def configure() -> Path:
             ):
                 shutil.rmtree(sibling, ignore_errors=True)
     return folder
+
+
+class _AfterNumbaImport:
+    """One-shot import hook (a meta path finder): numba imports as usual, then :func:`_apply`.
+
+    It runs before any project module can decorate a kernel, because those
+    modules import numba first.
+    """
+
+    def find_spec(self, fullname, path, target=None):
+        if fullname != "numba":
+            return None
+        if self in sys.meta_path:
+            sys.meta_path.remove(self)
+        spec = importlib.util.find_spec("numba")  # the usual finders, without this one
+        if spec is not None and spec.loader is not None:
+            spec.loader = _ConfigureAfter(spec.loader)
+        return spec
+
+
+class _ConfigureAfter:
+    """numba's own loader, then :func:`_apply`; the module keeps the real loader."""
+
+    def __init__(self, loader) -> None:
+        self._loader = loader
+
+    def create_module(self, spec):
+        return self._loader.create_module(spec)
+
+    def exec_module(self, module) -> None:
+        module.__loader__ = module.__spec__.loader = self._loader
+        self._loader.exec_module(module)
+        _apply()

@@ -19,14 +19,19 @@ Conventions
 
 from __future__ import annotations
 
+import math
+import numbers
 import os
 import struct
 from collections.abc import Iterator, Sequence
+from typing import TYPE_CHECKING
 
 os.environ.setdefault("MAVLINK20", "1")
 
-import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+if TYPE_CHECKING:  # numpy is imported by the sample functions only: the parameter
+    import numpy as np  # and command paths (gcs params get) do without it
 
 __all__ = [
     "mavlink",
@@ -60,6 +65,7 @@ __all__ = [
     "STATE_CHANGING_MSGIDS",
     "LOG_DATA_LEN",
     "text_field",
+    "shortest_float32",
 ]
 
 FW_COMPID = 1
@@ -101,7 +107,7 @@ KEY_ALL_ALIVE = "fwsim/*/alive"
 
 
 def _check_sysid(sysid: int) -> int:
-    if not isinstance(sysid, int | np.integer) or not 1 <= int(sysid) <= 250:
+    if not isinstance(sysid, numbers.Integral) or not 1 <= int(sysid) <= 250:
         raise ValueError(f"sysid must be an integer in 1..250, got {sysid!r}")
     return int(sysid)
 
@@ -265,10 +271,34 @@ def param_to_wire(value: float | int, param_type: int) -> float:
     the int32's four bytes are reinterpreted as a float32.
     """
     if param_type == mavlink.MAV_PARAM_TYPE_REAL32:
-        return float(np.float32(value))
+        return _to_float32(value)
     if param_type == mavlink.MAV_PARAM_TYPE_INT32:
         return _F32.unpack(_I32.pack(int(value)))[0]
     raise ValueError(f"unsupported param_type {param_type}: expected REAL32 (9) or INT32 (6)")
+
+
+def _to_float32(value: float) -> float:
+    """``value`` rounded to float32, beyond its range +-inf (as a C cast, and numpy)."""
+    try:
+        return _F32.unpack(_F32.pack(value))[0]
+    except OverflowError:
+        return math.copysign(math.inf, value)
+
+
+def shortest_float32(value: float) -> float:
+    """The shortest decimal (as a float) that rounds to the same float32 as ``value``.
+
+    What ``float(str(np.float32(value)))`` gives, without numpy: a REAL32 parameter
+    set to 0.01 reads back as 0.009999999776482582 in float64, and as 0.01 here.
+    """
+    f32 = _to_float32(value)
+    if not math.isfinite(f32):
+        return f32
+    for digits in range(1, 10):  # 9 significant digits always round-trip a float32
+        text = f"{f32:.{digits}g}"
+        if _to_float32(float(text)) == f32:
+            return float(text)
+    return f32  # pragma: no cover  (9 digits suffice)
 
 
 def param_from_wire(wire_value: float, param_type: int) -> float | int:
@@ -314,6 +344,8 @@ def pack_samples(
     """
     if len(channels) != len(SAMPLE_CHANNELS):
         raise ValueError(f"expected {len(SAMPLE_CHANNELS)} channels, got {len(channels)}")
+    import numpy as np
+
     block = np.column_stack([np.asarray(c, dtype=np.float32) for c in channels])
     out = []
     for start in range(0, block.shape[0], SAMPLES_PER_BATCH):
@@ -342,6 +374,8 @@ def unpack_samples(msg) -> tuple[np.ndarray, dict[str, np.ndarray]] | None:
     name = msg.name.decode(errors="replace") if isinstance(msg.name, bytes) else msg.name
     if name.rstrip("\x00") != SAMPLES_NAME:
         return None
+    import numpy as np
+
     data = np.asarray(msg.data, dtype=np.float64)
     n, nch = int(data[0]), int(data[1])
     if nch != len(SAMPLE_CHANNELS) or not 0 <= n <= SAMPLES_PER_BATCH:

@@ -108,6 +108,27 @@ def test_real_params_round_trip(value: float) -> None:
     assert wire.param_from_wire(w, mavlink.MAV_PARAM_TYPE_REAL32) == value
 
 
+@settings(max_examples=3000, deadline=None)
+@given(st.floats(allow_nan=False, width=64))
+def test_float32_rounding_is_numpys(value: float) -> None:
+    """Without numpy on the parameter path: the same float32 and the same shortest decimal."""
+    with np.errstate(over="ignore"):
+        f32 = float(np.float32(value))
+    got = wire.param_to_wire(value, mavlink.MAV_PARAM_TYPE_REAL32)
+    assert got == f32 and math.copysign(1.0, got) == math.copysign(1.0, f32)
+    if math.isfinite(f32):
+        assert wire.shortest_float32(value) == float(str(np.float32(value)))
+
+
+@pytest.mark.parametrize("value", [0.01, 175.6, 1e-45, 3.4028235e38, 3.4028236e38, 1e39, -1e39])
+def test_float32_rounding_edges(value: float) -> None:
+    with np.errstate(over="ignore"):
+        f32 = float(np.float32(value))
+    assert wire.param_to_wire(value, mavlink.MAV_PARAM_TYPE_REAL32) == f32
+    if math.isfinite(f32):
+        assert wire.shortest_float32(value) == float(str(np.float32(value)))
+
+
 def test_int_param_survives_a_real_frame() -> None:
     mav = wire.new_mav(1, 1)
     w = wire.param_to_wire(123456, mavlink.MAV_PARAM_TYPE_INT32)

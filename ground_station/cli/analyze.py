@@ -19,11 +19,12 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from ground_station.errors import GcsError
+
+if TYPE_CHECKING:  # numpy only where a command computes (gcs --help stays fast)
+    import numpy as np
 
 __all__ = ["add_parser", "load_series", "run"]
 
@@ -87,6 +88,8 @@ def _is_number(text: str) -> bool:
 
 
 def _fs_from(columns: dict[str, np.ndarray], fs: float | None) -> float:
+    import numpy as np
+
     if fs is not None:
         if not (math.isfinite(fs) and fs > 0):
             raise GcsError(f"--fs must be a positive rate in Hz, got {fs}")
@@ -101,6 +104,8 @@ def _fs_from(columns: dict[str, np.ndarray], fs: float | None) -> float:
 
 def pick_column(columns: dict[str, np.ndarray], column: str, where: str) -> np.ndarray:
     """The named column as finite float64, or an error naming what is there."""
+    import numpy as np
+
     if column not in columns:
         raise GcsError(
             f"{where} has no column {column!r}; columns present: {', '.join(columns) or 'none'}"

@@ -22,8 +22,6 @@ import sys
 from collections.abc import Callable, Iterator
 from typing import Any
 
-import numpy as np
-
 __all__ = ["add_link_options", "open_link", "emit", "progress", "to_jsonable", "console",
            "link_defaults", "endpoint_arg", "sysid_arg", "timeout_arg", "table", "finite_arg",
            "count_arg"]
@@ -191,13 +189,16 @@ def open_link(args: argparse.Namespace, *, embedded_args: tuple[str, ...] = ()) 
 
 def to_jsonable(value: Any) -> Any:
     """Numpy arrays/scalars to lists/numbers, NaN/Inf to null (strict JSON)."""
+    # numpy values exist only once numpy is loaded: a command that never computed
+    # (gcs params get) need not import it to print its answer
+    np = sys.modules.get("numpy")
     if isinstance(value, dict):
         return {str(k): to_jsonable(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
         return [to_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
+    if np is not None and isinstance(value, np.ndarray):
         return to_jsonable(value.tolist())
-    if isinstance(value, np.generic):
+    if np is not None and isinstance(value, np.generic):
         value = value.item()
     if isinstance(value, float) and not math.isfinite(value):
         return None

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ground_station import telemetry as monitor
 from ground_station.cli import common
 from ground_station.errors import GcsError
 
@@ -63,6 +62,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ground_station import telemetry as monitor
+
     as_json = bool(getattr(args, "json", False))
     out = sys.stdout if as_json else None
     sysid = getattr(args, "sysid", None)

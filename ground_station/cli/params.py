@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 import math
 
-import numpy as np
-
 from ground_station.cli.common import add_link_options, console, emit, open_link
 from ground_station.errors import GcsError
 
@@ -50,9 +48,12 @@ def _shortest(values: dict) -> dict:
     """REAL32 parameters as the shortest decimal that is the same float32.
 
     The wire carries float32: 0.01 came back as 0.009999999776482582 in the JSON.
-    ``float(str(np.float32(v)))`` is the decimal a user typed whenever it fits.
+    The shortest decimal that rounds to the same float32 (what ``str(np.float32(v))``
+    prints; :func:`shared.wire.shortest_float32`) is the decimal a user typed whenever it fits.
     """
-    return {n: v if isinstance(v, int) or not math.isfinite(v) else float(str(np.float32(v)))
+    from shared.wire import shortest_float32
+
+    return {n: v if isinstance(v, int) or not math.isfinite(v) else shortest_float32(v)
             for n, v in values.items()}
 
 

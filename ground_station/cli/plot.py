@@ -11,7 +11,6 @@ import argparse
 from pathlib import Path
 
 from ground_station.cli import common
-from ground_station.telemetry import plots
 
 __all__ = ["add_parser", "run"]
 
@@ -42,6 +41,8 @@ def _record_id(source: str) -> int | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ground_station.telemetry import plots  # matplotlib: only when plotting
+
     rid = _record_id(args.source)
     if rid is not None:
         out = Path(args.out or f"record-{rid}.png")

@@ -11,11 +11,14 @@ from __future__ import annotations
 import argparse
 import threading
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ground_station.cli import common
 from ground_station.errors import GcsError
-from ground_station.studies import robustness as rb
+from ground_station.studies.robustness import config as rb_config
+
+if TYPE_CHECKING:
+    from ground_station.studies import robustness as rb
 
 __all__ = ["add_parser", "run"]
 
@@ -48,10 +51,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="FOPID gains: 'Kp,Ki,Kd,lambda,mu', 'thesis' (eq. 5.54, default) "
                         "or 'current' (keep the firmware's FOPID_*)")
     p.add_argument("--controllers", default=None, metavar="LIST",
-                   help=f"comma-separated subset of {','.join(rb.CONTROLLERS)}")
+                   help=f"comma-separated subset of {','.join(rb_config.CONTROLLERS)}")
     p.add_argument("--cases", default=None, metavar="LIST",
                    help="comma-separated subset of the case names: "
-                        + ",".join(c.name for c in rb.CASES))
+                        + ",".join(c.name for c in rb_config.CASES))
     p.add_argument("--seed", type=int, default=0, help="experiment seed of every run")
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
                    help=f"folder for report.md and the PNG plots (default {DEFAULT_OUT})")
@@ -66,6 +69,8 @@ def _split(text: str | None) -> list[str] | None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the matrix; exit 0 when at least one run completed, 1 when none did."""
+    from ground_station.studies import robustness as rb  # numpy, matplotlib: only to run
+
     specs = rb.build_matrix(
         quick=args.quick,
         controllers=_split(args.controllers),

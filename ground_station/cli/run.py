@@ -8,12 +8,8 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from ground_station.cli.common import add_link_options, console, emit, open_link, progress
 from ground_station.errors import GcsError
-from ground_station.link import CommandFailed
-from shared.records import RecordFormatError, save_record
 from shared.wire import PROFILE_IDS
 
 __all__ = ["add_parser", "run"]
@@ -40,6 +36,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def summary(columns: dict) -> dict:
     """A few plain numbers about a record (final position, error RMS, valve peak)."""
+    import numpy as np
+
     e = np.asarray(columns["e_r"])
     return {
         "y_final_m": float(columns["y"][-1]) if e.size else math.nan,
@@ -50,6 +48,8 @@ def summary(columns: dict) -> dict:
 
 
 def _save(rec, path: str, sysid: int) -> None:
+    from shared.records import RecordFormatError, save_record
+
     try:
         save_record(rec, path)
     except (RecordFormatError, OSError) as exc:
@@ -84,6 +84,8 @@ def check_out(out: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ground_station.link import CommandFailed
+
     if args.out:
         check_out(args.out)
     with open_link(args) as link:

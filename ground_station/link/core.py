@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from ground_station.errors import GcsError, LinkError
-from ground_station.telemetry.tlog_writer import TlogWriter
 from shared import transport as _transport
 from shared import wire
 from shared.signing import enable_signing, load_key_file, signing_timestamp
@@ -25,6 +24,7 @@ from shared.wire import mavlink
 
 if TYPE_CHECKING:  # the vehicle module imports this one
     from ground_station.link.vehicle import Vehicle
+    from ground_station.telemetry.tlog_writer import TlogWriter
 
 _ALIVE_WINDOW = 3.5  # s: a firmware heard from within this is alive
 
@@ -369,7 +369,12 @@ def connect(
             key = load_key_file(signing_key_file)
         except ValueError as exc:
             raise GcsError(str(exc)) from exc
-    writer = TlogWriter(tlog) if tlog else None
+    if tlog:
+        from ground_station.telemetry.tlog_writer import TlogWriter
+
+        writer = TlogWriter(tlog)
+    else:
+        writer = None
     session = None
     try:
         if mavlink:

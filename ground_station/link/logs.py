@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import numbers
 import queue
 import time
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from ground_station.errors import GcsError, LinkError
 from ground_station.link.params import _PARAM_RETRIES, _PARAM_TIMEOUT
 from shared import wire
-from shared.records import Record, RecordFormatError, decode_record
+
+if TYPE_CHECKING:  # numpy and the record codec load with the first record fetched
+    import numpy as np
+
+    from shared.records import Record
 
 
 class LogClient:
@@ -70,7 +74,9 @@ class LogClient:
 
     def fetch_record_bytes(self, record_id: int, idle_timeout: float = 3.0) -> bytes:
         """Download a record's raw bytes over the log protocol (gaps re-requested)."""
-        if not isinstance(record_id, int | np.integer) or not 1 <= int(record_id) <= 0xFFFF:
+        import numpy as np
+
+        if not isinstance(record_id, numbers.Integral) or not 1 <= int(record_id) <= 0xFFFF:
             raise GcsError(f"record id must be an integer in 1..65535, got {record_id!r}")
         record_id = int(record_id)
         size = self._log_size(record_id)
@@ -117,6 +123,8 @@ class LogClient:
 
     def fetch_record(self, record_id: int) -> Record:
         """Download and verify (CRC-32 end to end) record ``record_id``."""
+        from shared.records import RecordFormatError, decode_record
+
         data = self.fetch_record_bytes(record_id)
         try:
             return decode_record(data)
@@ -126,6 +134,8 @@ class LogClient:
 
 
 def _missing_ranges(have: np.ndarray) -> list[tuple[int, int]]:
+    import numpy as np
+
     missing = np.flatnonzero(~have)
     if missing.size == 0:
         return []

@@ -33,11 +33,7 @@ the heartbeat state.
 Units: SI inside (m, V, s); the screen shows mm, um (d4), V, ms.
 """
 
-from ground_station.telemetry import live, model, replay, screen, tap
-from ground_station.telemetry.live import *  # noqa: F403
-from ground_station.telemetry.model import *  # noqa: F403
-from ground_station.telemetry.replay import *  # noqa: F403
-from ground_station.telemetry.screen import *  # noqa: F403
-from ground_station.telemetry.tap import *  # noqa: F403
+from shared.lazy_exports import reexport
 
-__all__ = [*live.__all__, *model.__all__, *screen.__all__, *replay.__all__, *tap.__all__]
+# the submodules' names, imported on first use (numpy, rich... only when needed)
+__getattr__, __dir__ = reexport(__name__, ("live", "model", "replay", "screen", "tap"))

@@ -46,11 +46,7 @@ functions over :class:`shared.records.Record`; :func:`run_study` is the thin
 runner over one or several :class:`ground_station.link.Vehicle`.
 """
 
-from ground_station.studies.leak import analysis, config, detection, report, runner
-from ground_station.studies.leak.analysis import *  # noqa: F403
-from ground_station.studies.leak.config import *  # noqa: F403
-from ground_station.studies.leak.detection import *  # noqa: F403
-from ground_station.studies.leak.report import *  # noqa: F403
-from ground_station.studies.leak.runner import *  # noqa: F403
+from shared.lazy_exports import reexport
 
-__all__ = [*analysis.__all__, *config.__all__, *detection.__all__, *report.__all__, *runner.__all__]
+# the submodules' names, imported on first use (numpy, rich... only when needed)
+__getattr__, __dir__ = reexport(__name__, ("analysis", "config", "detection", "report", "runner"))

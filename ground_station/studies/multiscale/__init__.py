@@ -23,10 +23,7 @@ are pure; :func:`run_study` is the thin runner over one
 :class:`ground_station.link.Vehicle`.
 """
 
-from ground_station.studies.multiscale import analysis, config, report, runner
-from ground_station.studies.multiscale.analysis import *  # noqa: F403
-from ground_station.studies.multiscale.config import *  # noqa: F403
-from ground_station.studies.multiscale.report import *  # noqa: F403
-from ground_station.studies.multiscale.runner import *  # noqa: F403
+from shared.lazy_exports import reexport
 
-__all__ = [*analysis.__all__, *config.__all__, *report.__all__, *runner.__all__]
+# the submodules' names, imported on first use (numpy, rich... only when needed)
+__getattr__, __dir__ = reexport(__name__, ("analysis", "config", "report", "runner"))

@@ -38,11 +38,7 @@ Metric windows per kind of case:
   of the loaded interval.
 """
 
-from ground_station.studies.robustness import analysis, config, report, runner, summary
-from ground_station.studies.robustness.analysis import *  # noqa: F403
-from ground_station.studies.robustness.config import *  # noqa: F403
-from ground_station.studies.robustness.report import *  # noqa: F403
-from ground_station.studies.robustness.runner import *  # noqa: F403
-from ground_station.studies.robustness.summary import *  # noqa: F403
+from shared.lazy_exports import reexport
 
-__all__ = [*analysis.__all__, *config.__all__, *report.__all__, *runner.__all__, *summary.__all__]
+# the submodules' names, imported on first use (numpy, rich... only when needed)
+__getattr__, __dir__ = reexport(__name__, ("analysis", "config", "report", "runner", "summary"))

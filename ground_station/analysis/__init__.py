@@ -7,13 +7,16 @@ per measure carrying the curve and the fit so it can be plotted:
   autocorrelation), :mod:`.sampling` (PSD, noise floor, ``f_h``, Nyquist),
   :mod:`.fractality` (dilations, Table 4.1), :mod:`.boxcount` (box counting,
   Tsonis minimum length, eqs. 4.8-4.9);
-- preliminaries: :mod:`.mutual_info` (optimum lag, eq. 4.10),
-  :mod:`.embedding` (delay embedding, Cao's dimension, eqs. 4.13-4.15);
+- preliminaries: :mod:`.mutual_info` (lag, eq. 4.10, with a bias level from
+  shuffled surrogates), :mod:`.embedding` (delay embedding, Cao's dimension,
+  eqs. 4.13-4.15), :mod:`.determinism` (Cao's E2 and a prediction ratio against
+  shuffled surrogates);
 - measures: :mod:`.correlation` (Grassberger-Procaccia, eqs. 4.16-4.19),
   :mod:`.variance_fractal` (eqs. 4.20-4.22), :mod:`.lyapunov` (Rosenstein,
   eq. 4.23), :mod:`.entropy` (K2, eqs. 4.24-4.25), :mod:`.wavelet` (db8 RMS);
-- :mod:`.pipeline` runs them in order on one series; :mod:`.study` compares
-  leakage levels (Tables 4.3, 4.4); :mod:`.figures` draws the fits.
+- :mod:`.pipeline` runs them in order on one series, :mod:`.result` holds what it
+  found and says how each choice was made; :mod:`.study` compares leakage levels
+  (Tables 4.3, 4.4); :mod:`.figures` draws the fits.
 
 Neighbour searches use :class:`scipy.spatial.cKDTree`. Bad input raises
 :class:`AnalysisError` (a :class:`~ground_station.errors.GcsError`).
@@ -27,6 +30,7 @@ from ground_station.analysis.boxcount import (
     tsonis_min_length,
 )
 from ground_station.analysis.correlation import correlation_dimension, correlation_sum
+from ground_station.analysis.determinism import determinism_test
 from ground_station.analysis.embedding import cao_embedding_dimension, delay_embed
 from ground_station.analysis.entropy import correlation_entropy
 from ground_station.analysis.fractality import dilation_table
@@ -56,6 +60,7 @@ __all__ = [
     "correlation_entropy",
     "correlation_sum",
     "delay_embed",
+    "determinism_test",
     "dilation_table",
     "graph_points",
     "max_lyapunov",

@@ -3,14 +3,15 @@
 A point set scaled into the unit cube is covered with boxes of side
 ``eps = 2^-k``; with ``N(eps)`` the number of occupied boxes
 
-    D0 = lim_{eps -> 0} ln N(eps) / ln(1/eps)                           (4.8)
+    D0 = lim_{eps -> 0} ln N(eps) / ln(1/eps)                           (4.9)
 
 estimated as the slope of ``log2 N`` against ``k`` over the straightest run.
 Tsonis et al. (1993): estimating a dimension ``D`` from a series needs at least
 
-    N_min = 10^(2 + 0.4 D)                                             (4.9)
+    N_min = 10^(2 + 0.4 D)                                             (4.8)
 
-samples. Applied to a time series, the set is its graph ``(t_i, x_i)``
+samples, and here also at least ``sqrt(N_min)`` mean periods
+(:func:`tsonis_min_orbits`). Applied to a time series, the set is its graph ``(t_i, x_i)``
 (dimension between 1 for a smooth curve and 2 for one filling the plane).
 """
 
@@ -34,6 +35,7 @@ __all__ = [
     "graph_points",
     "tsonis_check",
     "tsonis_min_length",
+    "tsonis_min_orbits",
 ]
 
 
@@ -67,7 +69,7 @@ def graph_points(x: np.ndarray) -> np.ndarray:
 def box_counting_dimension(
     points: np.ndarray, max_level: int | None = None, width: int | None = None
 ) -> BoxCountingResult:
-    """Box-counting dimension of a point set (thesis eq. 4.8).
+    """Box-counting dimension of a point set (thesis eq. 4.9).
 
     Parameters
     ----------
@@ -114,10 +116,24 @@ def box_counting_dimension(
 
 
 def tsonis_min_length(dimension: float) -> int:
-    """``N_min = 10^(2 + 0.4 D)`` samples (Tsonis et al. 1993; thesis eq. 4.9)."""
+    """``N_min = 10^(2 + 0.4 D)`` samples (Tsonis et al. 1993; thesis eq. 4.8)."""
     if not np.isfinite(dimension) or dimension < 0:
         raise AnalysisError(f"dimension must be a finite value >= 0, got {dimension}")
     return int(np.ceil(10.0 ** (2.0 + 0.4 * dimension)))
+
+
+def tsonis_min_orbits(n_min: int) -> int:
+    """Mean periods a record must span: ``ceil(sqrt(N_min))``.
+
+    Eq. 4.8 counts points that explore the attractor. Samples of a finely
+    sampled flow within one mean period lie on one stretch of one orbit and add
+    no new visit to the rest of it, so a record long in samples can still be
+    short in orbits (13 orbits of Lorenz at 100 samples per unit time pass
+    eq. 4.8). Each orbit is taken as worth at most ``sqrt(N_min)`` independent
+    points, so at least ``sqrt(N_min)`` orbits are asked for (16 at D = 1,
+    26 at D = 2): a heuristic bound, stated as such.
+    """
+    return int(np.ceil(np.sqrt(n_min)))
 
 
 @dataclass(frozen=True)
@@ -130,32 +146,46 @@ class TsonisResult:
         Box counting of the series' graph.
     dimension : float
     n_min : int
-        Eq. 4.9.
+        Eq. 4.8.
     n : int
         Samples available.
+    orbits : float or None
+        Mean periods in the record (None when no mean period was given).
+    min_orbits : int
+        :func:`tsonis_min_orbits` of ``n_min``.
     sufficient : bool
-        ``n >= n_min``.
+        ``n >= n_min`` and, when counted, ``orbits >= min_orbits``.
     """
 
     box: BoxCountingResult
     dimension: float
     n_min: int
     n: int
+    orbits: float | None
+    min_orbits: int
     sufficient: bool
 
 
-def tsonis_check(x: np.ndarray, dimension: float | None = None) -> TsonisResult:
-    """Box-count the graph of ``x`` and compare its length with ``N_min`` (eqs. 4.8, 4.9).
+def tsonis_check(
+    x: np.ndarray, dimension: float | None = None, mean_period: float | None = None
+) -> TsonisResult:
+    """Box-count the graph of ``x``; compare its length with ``N_min`` (eqs. 4.8, 4.9).
 
     Parameters
     ----------
     x : array_like, shape (n,)
     dimension : float, optional
-        Dimension to use in eq. 4.9 instead of the box-counting one (e.g. a
+        Dimension to use in eq. 4.8 instead of the box-counting one (e.g. a
         correlation dimension measured later).
+    mean_period : float, optional
+        Mean period in samples; the record must then also span
+        :func:`tsonis_min_orbits` of them.
     """
     x = as_series(x, min_length=16)
     box = box_counting_dimension(graph_points(x))
     d = box.dimension if dimension is None else float(dimension)
     n_min = tsonis_min_length(d)
-    return TsonisResult(box, d, n_min, x.size, x.size >= n_min)
+    min_orbits = tsonis_min_orbits(n_min)
+    orbits = None if mean_period is None or not mean_period > 0 else x.size / float(mean_period)
+    enough = x.size >= n_min and (orbits is None or orbits >= min_orbits)
+    return TsonisResult(box, d, n_min, x.size, orbits, min_orbits, bool(enough))

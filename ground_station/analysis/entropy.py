@@ -1,13 +1,20 @@
-"""Correlation entropy K2 and its mean over the scaling region (thesis 4.3.4, eqs. 4.24, 4.25).
+"""Correlation entropy K2 over increasing embedding dimension (thesis 4.3.4, eqs. 4.24, 4.25).
 
 From the correlation sums of dimensions ``m`` and ``m + 1`` (same lag ``tau``,
-same radii, :mod:`~ground_station.analysis.correlation`):
+same radii, same reference times; :func:`~ground_station.analysis.correlation.correlation_sums`):
 
-    K2(m, r) = (1 / (tau dt)) ln( C_m(r) / C_{m+1}(r) )                 (4.24)
+    K2,r(m) = (1 / (tau dt)) ln( C_m(r) / C_{m+1}(r) )                  (4.25)
+    K2 = lim_{m -> inf} lim_{r -> 0} K2,r(m)                              (4.24)
 
-and the mean correlation entropy averages ``K2(m, r)`` over the radii of the
-scaling region of ``C_m`` (eq. 4.25). Units: nats per sample step when
-``dt = 1`` (``fs = 1``), nats per second with ``fs`` in Hz.
+Both limits are taken, as far as a finite series allows: ``K2,r(m)`` is averaged
+over the *small* radii of the scaling region of ``C_m`` (its lower half, where
+``C_{m+1}`` still has enough pairs), for every ``m`` of the correlation
+analysis from the embedding dimension on. K2 is the mean of the last
+``plateau_len`` values when they agree within ``plateau_tol``; otherwise the
+values are extrapolated as ``K2(m) = K2 + c / m`` (least squares), and K2 is
+left out when that gives no positive limit. Units: nats per sample step when
+``fs = 1``, nats per second with ``fs`` in Hz. For a single positive Lyapunov
+exponent ``K2 <= K1 = lambda1`` (Pesin); a larger K2 has not converged.
 """
 
 from __future__ import annotations
@@ -16,104 +23,121 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ground_station.analysis._common import (
-    AnalysisError,
-    as_series,
-    check_positive_int,
-    check_rate,
-)
-from ground_station.analysis.correlation import (
-    CorrelationDimensionResult,
-    correlation_dimension,
-    correlation_sum,
-    scaling_mask,
-)
-from ground_station.analysis.embedding import delay_embed
+from ground_station.analysis._common import AnalysisError, check_rate
+from ground_station.analysis.correlation import CorrelationDimensionResult
 
 __all__ = ["CorrelationEntropyResult", "correlation_entropy"]
 
 
 @dataclass(frozen=True)
 class CorrelationEntropyResult:
-    """K2 against radius and its mean over the scaling region.
+    """K2 per dimension and its limit.
 
     Attributes
     ----------
     radii : ndarray
-    k2 : ndarray
-        ``K2(m, r)`` per radius (NaN where either sum is zero).
-    lo, hi : int
-        The averaged radii are ``radii[lo:hi]``.
-    mean : float
-        Mean correlation entropy (per second if ``fs`` was given, else per step).
+    dims : ndarray of int
+        ``m`` of each ``k2_by_dim`` value.
+    k2 : ndarray, shape (len(dims), len(radii))
+        ``K2,r(m)`` per radius (NaN where either sum is zero).
+    k2_by_dim : ndarray
+        Mean over the small radii, per ``m``.
+    ranges : list of (int, int)
+        Radii ``radii[lo:hi]`` averaged at each ``m``.
+    value : float or None
+        K2 (per second if ``fs`` was given, else per step); None when not converged.
+    method : str
+        ``"plateau"``, ``"extrapolated"`` or ``"none"``.
     dim, lag : int
+    reason : str
     """
 
     radii: np.ndarray
+    dims: np.ndarray
     k2: np.ndarray
-    lo: int
-    hi: int
-    mean: float
+    k2_by_dim: np.ndarray
+    ranges: list[tuple[int, int]]
+    value: float | None
+    method: str
     dim: int
     lag: int
+    reason: str
+
+    @property
+    def mean(self) -> float:
+        """K2 (NaN when not converged)."""
+        return float("nan") if self.value is None else self.value
 
 
 def correlation_entropy(
-    x: np.ndarray,
-    dim: int,
-    lag: int,
+    gp: CorrelationDimensionResult,
     fs: float = 1.0,
-    theiler: int | None = None,
-    radii: np.ndarray | None = None,
     min_pairs: int = 200,
-    c_max: float = 0.1,
-    max_points: int = 8000,
-    gp: CorrelationDimensionResult | None = None,
+    plateau_len: int = 3,
+    plateau_tol: float = 0.1,
 ) -> CorrelationEntropyResult:
-    """Mean correlation entropy from ``C_dim`` and ``C_(dim+1)`` (thesis eqs. 4.24, 4.25).
+    """Correlation entropy K2 (thesis eqs. 4.24, 4.25) from a correlation-dimension analysis.
 
     Parameters
     ----------
-    x : array_like, shape (n,)
-    dim, lag : int
-        Embedding dimension ``m`` and delay (samples).
+    gp : CorrelationDimensionResult
+        Correlation sums over at least two dimensions from ``gp.dim`` on.
     fs : float
         Sampling rate (Hz); ``1`` gives nats per step.
-    theiler, radii, min_pairs, c_max, max_points
-        As for :func:`~ground_station.analysis.correlation.correlation_dimension`,
-        whose scaling region at dimension ``dim`` sets the radii averaged.
-    gp : CorrelationDimensionResult, optional
-        That analysis, already done at this ``dim`` and ``lag`` (saves recomputing it).
+    min_pairs : int
+        Fewest pairs of ``C_{m+1}`` at a radius averaged.
+    plateau_len, plateau_tol : int, float
+        The last this many ``K2(m)`` within this fraction of their mean make a plateau.
     """
-    x = as_series(x, min_length=20)
-    dim = check_positive_int(dim, "dim")
-    lag = check_positive_int(lag, "lag")
     check_rate(fs)
-    if gp is None:
-        gp = correlation_dimension(
-            x, dim, lag, theiler, radii, min_pairs, c_max, None, max_points, min_dim=dim
-        )
-    elif gp.dim != dim or gp.lag != lag:
+    rows = np.flatnonzero(gp.dims[:-1] >= gp.dim)
+    if rows.size == 0:
         raise AnalysisError(
-            f"the correlation-dimension result is for dim {gp.dim}, lag {gp.lag}; "
-            f"K2 was asked for dim {dim}, lag {lag}"
+            f"K2 needs correlation sums of dimensions {gp.dim} and {gp.dim + 1}; "
+            f"the analysis has {gp.dims.tolist()}"
         )
-    # C_{m+1} on the same delay vectors' time span as C_m (the last vectors of C_m are
-    # dropped so both sums count the same reference times)
-    y_next = delay_embed(x, dim + 1, lag)
-    step = max(1, int(np.ceil(y_next.shape[0] / max_points)))
-    c_next, pairs_next = correlation_sum(y_next[::step], gp.radii, int(np.ceil(gp.theiler / step)))
-    y_m = delay_embed(x, dim, lag)[: y_next.shape[0]]
-    c_m, pairs_m = correlation_sum(y_m[::step], gp.radii, int(np.ceil(gp.theiler / step)))
     with np.errstate(divide="ignore", invalid="ignore"):
-        k2 = np.log(c_m / c_next) * fs / lag
-    fit = gp.fit
-    usable = scaling_mask(c_next, pairs_next, min_pairs, 1.0) & np.isfinite(k2)
-    sel = np.arange(fit.lo, fit.hi)
-    sel = sel[usable[sel]]
-    if sel.size == 0:
+        k2 = np.log(gp.C[:-1] / gp.C[1:]) * fs / gp.lag
+    used, dims, by_dim, ranges = [], [], [], []
+    for row in rows:
+        fit = gp.fits[row]
+        lo, hi = fit.lo, max(fit.lo + 2, (fit.lo + fit.hi + 1) // 2)  # the small radii
+        sel = np.arange(lo, hi)
+        sel = sel[(gp.pairs[row + 1, sel] >= min_pairs) & np.isfinite(k2[row, sel])]
+        if sel.size == 0:
+            continue
+        used.append(int(row))
+        dims.append(int(gp.dims[row]))
+        by_dim.append(float(np.mean(k2[row, sel])))
+        ranges.append((int(lo), int(hi)))
+    if not dims:
         raise AnalysisError(
-            "no radius of the scaling region has enough pairs in dimension "
-            f"{dim + 1} to form K2: the series is too short"
+            "no small radius of the scaling region has enough pairs in the next dimension "
+            "to form K2: the series is too short"
         )
-    return CorrelationEntropyResult(gp.radii, k2, fit.lo, fit.hi, float(np.mean(k2[sel])), dim, lag)
+    d, v = np.array(dims), np.array(by_dim)
+    shown = ", ".join(f"{a:.3g}" for a in v)
+    last = v[-plateau_len:]
+    value: float | None
+    if v.size >= plateau_len and np.mean(last) > 0 and np.all(
+        np.abs(last - np.mean(last)) <= plateau_tol * np.mean(last)
+    ):
+        value, method = float(np.mean(last)), "plateau"
+        reason = (f"K2,r(m) settles on {value:.4g} over m = {d[-plateau_len]}..{d[-1]} "
+                  f"(small radii; values {shown})")
+    elif v.size >= 3:
+        # K2(m) = K2 + c / m through the values (the usual 1/m approach to the limit)
+        c, k_inf = np.polyfit(1.0 / d, v, 1)
+        if k_inf > 0:
+            value, method = float(k_inf), "extrapolated"
+            reason = (f"K2,r(m) still changes with m ({shown}); extrapolated as K2 + c/m "
+                      f"to {value:.4g}")
+        else:
+            value, method = None, "none"
+            reason = (f"K2,r(m) does not converge with m ({shown}) and extrapolates to "
+                      f"{k_inf:.3g} <= 0")
+    else:
+        value, method = None, "none"
+        reason = f"K2,r(m) over too few dimensions to judge convergence ({shown})"
+    return CorrelationEntropyResult(gp.radii, d, k2[used], v, ranges, value, method, gp.dim,
+                                    gp.lag, reason)

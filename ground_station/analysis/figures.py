@@ -75,18 +75,22 @@ def analysis_figures(res: AnalysisResult) -> list[tuple[str, plt.Figure, str]]:
         ax.axvline(mi.lag, color="C3", lw=0.8)
         ax.set_xlabel("lag (samples)")
         ax.set_ylabel("mutual information (nats)")
-        out.append(("mutual_information", fig, f"Average mutual information; first minimum "
-                    f"at lag {mi.lag}"))
+        ax.axhline(3.0 * mi.bias_sd, color="0.5", lw=0.6, ls="--", label="3 bias spreads")
+        ax.legend(fontsize=7)
+        out.append(("mutual_information", fig, f"Average mutual information (bias-corrected, "
+                    f"equiprobable bins); lag {mi.lag} ({mi.method})"))
 
     cao = res.cao
     if cao is not None:
         fig, ax = plt.subplots(figsize=(5, 3.6))
         ax.plot(cao.dims, cao.E1, "o-", label="E1")
         ax.plot(cao.dims, cao.E2, "s-", label="E2")
-        ax.axvline(cao.embedding_dim, color="C3", lw=0.8)
+        if cao.embedding_dim is not None:
+            ax.axvline(cao.embedding_dim, color="C3", lw=0.8)
         ax.set_xlabel("d")
         ax.legend(fontsize=7)
-        out.append(("cao", fig, f"Cao's E1, E2; embedding dimension {cao.embedding_dim}"))
+        m = "none (E1 never saturates)" if cao.embedding_dim is None else cao.embedding_dim
+        out.append(("cao", fig, f"Cao's E1, E2; embedding dimension {m}"))
 
     gp = res.correlation
     if gp is not None:
@@ -97,27 +101,30 @@ def analysis_figures(res: AnalysisResult) -> list[tuple[str, plt.Figure, str]]:
         ax.set_ylabel("ln C(r)")
         ax.legend(fontsize=6)
         out.append(("correlation_sums", fig, "Correlation sums per embedding dimension"))
+        d2 = "not computed" if gp.dimension is None else f"{gp.dimension:.3f}"
         out.append(("correlation_dimension",
-                    plot_fit(gp.fit, f"Correlation dimension, m={gp.dim}"),
-                    f"D2 = {gp.dimension:.3f}"))
+                    plot_fit(gp.fit, f"Correlation dimension, m={gp.fit_dim}"),
+                    f"D2 = {d2} ({gp.reason})"))
     if res.variance_fractal is not None:
         out.append(("variance_fractal", plot_fit(res.variance_fractal.fit,
                                                  "Variance fractal dimension"),
                     f"D_sigma = {res.variance_fractal.dimension:.3f}"))
-    if res.lyapunov is not None:
-        out.append(("lyapunov", plot_fit(res.lyapunov.fit, "Rosenstein divergence"),
-                    f"lambda_1 = {res.lyapunov.lambda_per_s:.3g} 1/s"))
+    ly = res.lyapunov
+    if ly is not None:
+        value = "not computed" if ly.lambda_per_s is None else f"{ly.lambda_per_s:.3g} 1/s"
+        out.append(("lyapunov", plot_fit(ly.fit, "Rosenstein divergence"),
+                    f"lambda_1 = {value} ({ly.reason})"))
 
     en = res.entropy
     if en is not None:
         fig, ax = plt.subplots(figsize=(5, 3.6))
-        ax.semilogx(en.radii, en.k2, "o-", ms=3, color="0.55")
-        ax.semilogx(en.radii[en.lo:en.hi], en.k2[en.lo:en.hi], "o", ms=4, color="C0")
-        ax.axhline(en.mean, color="C3", lw=0.8)
-        ax.set_xlabel("r")
-        ax.set_ylabel("K2 (nats/s)")
-        out.append(("correlation_entropy", fig,
-                    f"Mean correlation entropy {en.mean:.3g} nats/s"))
+        ax.plot(en.dims, en.k2_by_dim, "o-", ms=4)
+        if en.value is not None:
+            ax.axhline(en.value, color="C3", lw=0.8, label=f"K2 = {en.value:.3g} ({en.method})")
+            ax.legend(fontsize=7)
+        ax.set_xlabel("embedding dimension m")
+        ax.set_ylabel("K2,r(m) at small r (nats/s)")
+        out.append(("correlation_entropy", fig, f"Correlation entropy over m: {en.reason}"))
 
     wv = res.wavelet
     if wv is not None:

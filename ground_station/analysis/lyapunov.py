@@ -7,8 +7,17 @@ time; the pair is followed ``i`` steps and
     d_j(i) ~ d_j(0) exp(lambda_1 i dt),
     <ln d_j(i)> = lambda_1 (i dt) + const                              (4.23)
 
-so ``lambda_1`` is the slope of the mean log divergence against time on its
-initial straight part (before the separation saturates at the attractor's size).
+so ``lambda_1`` is the slope of the mean log divergence against time where it
+rises straight, between the first steps (neighbours noise-close, the
+separation turning into the unstable direction) and the plateau (the
+separation as large as the attractor). The pairs are followed until that
+plateau: until the curve, past its knee (:func:`_plateau_step`), has run half
+as long again as it took to rise. The fit then runs over the
+mid-rise stretch, from ``20 %`` to ``70 %`` of the way from the curve's lowest
+point after step 0 up to its plateau (Rosenstein et al. 1993 fit "the linear
+region"; the thesis its "middle values of k"). A curve that rises by less than
+``min_rise`` nats never leaves its noise: no exponential divergence, and no
+value is given (a periodic signal, a fixed point, or a negative exponent).
 """
 
 from __future__ import annotations
@@ -27,7 +36,7 @@ from ground_station.analysis._common import (
 )
 from ground_station.analysis.embedding import delay_embed, nearest_neighbours
 
-__all__ = ["LyapunovResult", "max_lyapunov"]
+__all__ = ["LyapunovResult", "max_lyapunov", "mid_rise"]
 
 
 @dataclass(frozen=True)
@@ -37,25 +46,90 @@ class LyapunovResult:
     Attributes
     ----------
     steps : ndarray of int
-        ``i = 0 .. max_steps``.
+        ``i = 0 .. followed``.
     divergence : ndarray
         ``<ln d_j(i)>`` averaged over all pairs.
     fit : LogLogFit
         The line fitted to ``divergence`` against ``steps`` (per step).
-    lambda_per_step : float
-        Slope, per sample step.
-    lambda_per_s : float
-        ``lambda_per_step * fs``.
+    lambda_per_step, lambda_per_s : float or None
+        Slope per sample step and per second; None when the curve does not rise.
     pairs : int
         Pairs averaged.
+    rise : float
+        Nats from the curve's lowest point (after step 0) to its plateau.
+    plateau_step : int
+        Step where the plateau is reached.
+    reason : str
     """
 
     steps: np.ndarray
     divergence: np.ndarray
     fit: LogLogFit
-    lambda_per_step: float
-    lambda_per_s: float
+    lambda_per_step: float | None
+    lambda_per_s: float | None
     pairs: int
+    rise: float
+    plateau_step: int
+    reason: str
+
+
+def _plateau_step(div: np.ndarray, frac: float = 0.1) -> int:
+    """The knee where the rise ends: the local slope falls below ``frac`` of the mean rise rate.
+
+    The local slope is taken over windows of a twentieth of the steps to the
+    curve's highest value (at least 2), from the point where half of that rise
+    is done; the mean rise rate is the rise so far over the steps so far. A
+    later bump (the attractor's large-scale structure) does not move the knee.
+    """
+    if div.size < 4:
+        return div.size - 1
+    start = 1 + int(np.argmin(div[1:]))
+    top_at = start + int(np.argmax(div[start:]))
+    base, top = float(div[start]), float(div[top_at])
+    if top_at - start < 3 or top <= base:
+        return top_at
+    w = max(2, (top_at - start) // 20)
+    half = start + int(np.flatnonzero(div[start:] >= base + 0.5 * (top - base))[0])
+    for i in range(max(half, start + 1), div.size - w):
+        rate = (div[i] - base) / (i - start)
+        if (div[i + w] - div[i]) / w < frac * rate:
+            return int(i)
+    return top_at
+
+
+def mid_rise(div: np.ndarray, plateau: int, lo_frac: float = 0.2,
+             hi_frac: float = 0.7) -> tuple[int, int, float]:
+    """Steps ``[a, b)`` between ``lo_frac`` and ``hi_frac`` of the rise, and the rise (nats).
+
+    The rise runs from the curve's lowest point after step 0 to the plateau
+    level, the mean over as many steps after the knee as the rise took.
+    """
+    start = 1 + int(np.argmin(div[1 : plateau + 1]))
+    base = float(div[start])
+    level = float(np.mean(div[plateau : plateau + max(2, plateau - start)]))
+    rise = level - base
+    seg = div[start : plateau + 1]
+    a = start + int(np.flatnonzero(seg >= base + lo_frac * rise)[0])
+    b = start + int(np.flatnonzero(seg >= base + hi_frac * rise)[0]) + 1
+    return a, max(b, a + 3), rise
+
+
+def _divergence(Y: np.ndarray, j: np.ndarray, jn: np.ndarray, i0: int, i1: int,
+                tiny: float) -> np.ndarray:
+    """``<ln d_j(i)>`` for steps ``i0 .. i1-1``, over the pairs still apart."""
+    steps = np.arange(i0, i1)
+    diff = Y[j[:, None] + steps[None, :]] - Y[jn[:, None] + steps[None, :]]
+    d = np.sqrt(np.sum(diff * diff, axis=2))
+    apart = d > tiny
+    if not np.all(apart.any(axis=0)):
+        i = int(steps[np.flatnonzero(~apart.any(axis=0))[0]])
+        raise AnalysisError(
+            f"every neighbour pair coincides {i} steps on: the series is too coarsely "
+            "quantised for a divergence rate"
+        )
+    with np.errstate(divide="ignore"):
+        logd = np.where(apart, np.log(np.where(apart, d, 1.0)), 0.0)
+    return logd.sum(axis=0) / apart.sum(axis=0)
 
 
 def max_lyapunov(
@@ -66,8 +140,8 @@ def max_lyapunov(
     theiler: int | None = None,
     max_steps: int | None = None,
     fit_steps: tuple[int, int] | None = None,
-    saturation: float = 0.6,
-    max_points: int = 8000,
+    max_points: int = 3000,
+    min_rise: float = 1.0,
 ) -> LyapunovResult:
     """Maximal Lyapunov exponent (Rosenstein et al. 1993; thesis eq. 4.23).
 
@@ -82,15 +156,15 @@ def max_lyapunov(
         Neighbours closer in time than this are not used; default ``dim * lag``
         (one embedding window; pass about a mean period for oscillating data).
     max_steps : int, optional
-        Steps each pair is followed; default ``max(20, 4 * dim * lag)`` capped at ``n // 10``.
+        Most steps a pair is followed (it stops earlier at the plateau); default
+        a quarter of the delay vectors.
     fit_steps : (int, int), optional
-        Steps ``[a, b)`` fitted; default from step 1 (past the first step's
-        noise transient) up to where the curve has risen ``saturation`` of the
-        way from there to its final plateau.
-    saturation : float
-        Fraction used by the default fit range.
+        Steps ``[a, b)`` fitted instead of the mid-rise stretch (the curve is then
+        followed to ``max_steps``).
     max_points : int
         Reference points beyond this many are thinned evenly.
+    min_rise : float
+        Fewest nats the curve must rise for a value to be given.
     """
     x = as_series(x, min_length=50)
     dim = check_positive_int(dim, "dim")
@@ -99,45 +173,48 @@ def max_lyapunov(
     theiler = dim * lag if theiler is None else int(theiler)
     Y = np.ascontiguousarray(delay_embed(x, dim, lag))
     if max_steps is None:
-        max_steps = int(min(max(20, 4 * dim * lag), Y.shape[0] // 10))
-    max_steps = check_positive_int(max_steps, "max_steps", minimum=2)
+        max_steps = Y.shape[0] // 4
+    max_steps = check_positive_int(max_steps, "max_steps", minimum=8)
     n_ref = Y.shape[0] - max_steps  # every reference and neighbour must have max_steps ahead
     if n_ref < 2 * theiler + 10:
         raise AnalysisError(
             f"a series of {x.size} samples is too short to follow pairs {max_steps} steps "
             f"with a Theiler window of {theiler}"
         )
-    ref = Y[:n_ref]
-    nn, _ = nearest_neighbours(ref, theiler, p=2)
-    j = np.flatnonzero(nn >= 0)
-    step = max(1, int(np.ceil(j.size / max_points)))
-    j = j[::step]
-    jn = nn[j]
-    steps = np.arange(max_steps + 1)
-    divergence = np.empty(steps.size)
+    refs = np.arange(0, n_ref, max(1, int(np.ceil(n_ref / max_points))))
+    nn, _ = nearest_neighbours(Y[:n_ref], theiler, p=2, query=refs)
+    keep = nn >= 0
+    j, jn = refs[keep], nn[keep]
     tiny = 1e-9 * float(np.ptp(x))
-    for i in steps:
-        d = np.sqrt(np.sum((Y[j + i] - Y[jn + i]) ** 2, axis=1))
-        # pairs that coincide (a quantised signal revisiting the same codes) have no
-        # logarithm; <ln d> is over the pairs still apart, as in Rosenstein's average
-        apart = d > tiny
-        if not apart.any():
-            raise AnalysisError(
-                f"every neighbour pair coincides {i} steps on: the series is too coarsely "
-                "quantised for a divergence rate"
-            )
-        divergence[i] = np.mean(np.log(d[apart]))
-    if fit_steps is None:
-        # step 0 -> 1 is left out: with measurement noise the nearest neighbours are
-        # noise-close, and the first step jumps to the noise-free separation at once
-        # (Rosenstein et al. fit past such a transient); the fit then runs up to where
-        # the curve has risen `saturation` of the way to its final plateau
-        start = divergence[1]
-        plateau = float(np.mean(divergence[-max(2, steps.size // 5) :]))
-        level = start + saturation * (plateau - start)
-        above = np.flatnonzero(divergence[1:] >= level) + 1
-        hi = int(above[0]) + 1 if above.size else steps.size
-        fit_steps = (1, min(steps.size, max(hi, 4)))
-    lo, hi = fit_steps
-    fit = fit_line(steps.astype(float), divergence, int(lo), int(hi), "step i", "<ln d(i)>")
-    return LyapunovResult(steps, divergence, fit, fit.slope, fit.slope * fs, int(j.size))
+    chunk = max(16, min(256, 2_000_000 // max(1, j.size * dim)))
+    parts: list[np.ndarray] = []
+    done = 0
+    while done <= max_steps:
+        end = min(max_steps + 1, done + chunk)
+        parts.append(_divergence(Y, j, jn, done, end, tiny))
+        done = end
+        div = np.concatenate(parts)
+        if fit_steps is None and done > 16 and done >= 1.5 * _plateau_step(div) + 16:
+            break  # flat for half as long again as it took to rise: the plateau is reached
+    steps = np.arange(div.size)
+    plateau = _plateau_step(div)
+    if fit_steps is not None:
+        a, b = (int(v) for v in fit_steps)
+        fit = fit_line(steps.astype(float), div, a, b, "step i", "<ln d(i)>")
+        rise = float(div[plateau] - div[1:].min())
+        return LyapunovResult(steps, div, fit, fit.slope, fit.slope * fs, int(j.size), rise,
+                              plateau, f"fitted over the given steps {a}..{b - 1}")
+    if plateau < 4:
+        a, b, rise = 1, min(div.size, 4), float(div[plateau] - div[1:].min())
+    else:
+        a, b, rise = mid_rise(div, plateau)
+    fit = fit_line(steps.astype(float), div, a, min(b, div.size), "step i", "<ln d(i)>")
+    if rise < min_rise or plateau < 4:
+        reason = (f"the divergence rises only {rise:.2f} nats (at least {min_rise} needed) "
+                  "before levelling off: no exponential divergence above the noise (a periodic "
+                  "or quasi-periodic signal, a fixed point, or lambda1 <= 0)")
+        return LyapunovResult(steps, div, fit, None, None, int(j.size), rise, plateau, reason)
+    reason = (f"slope of the mid-rise stretch, steps {fit.lo}..{fit.hi - 1} (20-70 % of a "
+              f"{rise:.2f}-nat rise; plateau from step {plateau})")
+    return LyapunovResult(steps, div, fit, fit.slope, fit.slope * fs, int(j.size), rise,
+                          plateau, reason)

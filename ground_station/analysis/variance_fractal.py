@@ -28,6 +28,7 @@ from ground_station.analysis._common import (
 __all__ = [
     "VarianceFractalResult",
     "dyadic_steps",
+    "growth_end",
     "increment_variance",
     "variance_fractal_dimension",
 ]
@@ -80,6 +81,24 @@ class VarianceFractalResult:
     dimension: float
 
 
+def growth_end(var: np.ndarray, ceiling: float, frac: float = 0.25, min_points: int = 3) -> int:
+    """Points ``[0, end)`` over which the increment variance is still growing.
+
+    The variance of increments of a stationary series levels off at twice its
+    variance (``2 sigma^2 (1 - rho(k))`` with ``rho -> 0``; it overshoots at the
+    half period of an oscillation). The fit stops before the first step whose
+    variance has reached ``frac`` of that ceiling, or that is no larger than the
+    step before; at least ``min_points`` are kept (a series whose variance never
+    grows, white noise, is fitted over its first steps and has ``H ~ 0``).
+    """
+    grown = np.flatnonzero(var >= frac * ceiling)
+    end = int(grown[0]) if grown.size else var.size
+    flat = np.flatnonzero(np.diff(var) <= 0) + 1
+    if flat.size:
+        end = min(end, int(flat[0]))
+    return int(min(var.size, max(end, min_points)))
+
+
 def variance_fractal_dimension(
     x: np.ndarray,
     steps: np.ndarray | None = None,
@@ -88,15 +107,20 @@ def variance_fractal_dimension(
 ) -> VarianceFractalResult:
     """Variance fractal dimension ``D_sigma`` (thesis eqs. 4.20-4.22).
 
+    The slope ``2H`` is fitted from ``k = 1`` up to where the increment variance
+    stops growing (:func:`growth_end`): beyond it the curve is the saturated
+    plateau of a smooth or oscillating signal, whose slope 0 would read as
+    ``D_sigma = 2``.
+
     Parameters
     ----------
     x : array_like, shape (n,)
     steps : ndarray of int, optional
         Time steps in samples; default :func:`dyadic_steps`.
     width : int, optional
-        Points of the straightest run fitted; default half of the steps, at least 3.
+        Fit the straightest run of this many steps instead (the former rule).
     fit_all : bool
-        Fit every step instead of the straightest run.
+        Fit every step instead.
     """
     x = as_series(x, min_length=40)
     steps = dyadic_steps(x.size) if steps is None else np.asarray(steps, dtype=np.int64)
@@ -106,11 +130,11 @@ def variance_fractal_dimension(
     lx, ly = np.log2(steps.astype(float)), np.log2(var)
     if fit_all:
         fit = fit_line(lx, ly, 0, lx.size, "log2 k", "log2 Var")
-    else:
-        if width is None:
-            width = max(3, lx.size // 2)
+    elif width is not None:
         fit = best_linear_window(
             lx, ly, None, check_positive_int(width, "width", 2), "log2 k", "log2 Var"
         )
+    else:
+        fit = fit_line(lx, ly, 0, growth_end(var, 2.0 * float(np.var(x))), "log2 k", "log2 Var")
     hurst = fit.slope / 2.0
     return VarianceFractalResult(steps, var, fit, hurst, 2.0 - hurst)

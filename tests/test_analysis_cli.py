@@ -62,10 +62,19 @@ def test_csv_json_has_the_design_keys_and_matches_the_library(csv_file, tmp_path
     x = np.loadtxt(csv_file, delimiter=",", skiprows=1)[:, 1]
     ref = analyze_series(x, 500.0, AnalysisOptions.quick()).to_json()
     for k in ("lag", "embedding_dim", "Dc", "Dsigma", "lambda1", "K2_mean"):
-        assert data[k] == pytest.approx(ref[k], rel=1e-12)
+        assert data[k] == (None if ref[k] is None else pytest.approx(ref[k], rel=1e-12))
+        assert (data[k] is None) == (k in data["errors"])
+    assert data["summary"] == ref["summary"] and len(data["summary"]) == 6
     report = Path(data["report"])
     assert report.is_file() and "Table 4.1" in report.read_text()
-    assert (report.parent / "correlation_dimension.png").is_file()
+    assert (report.parent / "cao.png").is_file()
+    # a resonant Gaussian process: predictable a lag ahead (narrowband), but Cao's E1
+    # never saturates, so no dimension is claimed and the neighbour measures are left
+    # out with that reason, in the JSON and in the report
+    assert data["embedding_dim"] is None and not data["choices"]["embedding_dim"]["saturated"]
+    for k in ("Dc", "lambda1", "K2_mean"):
+        assert data[k] is None and "E1 never saturates" in data["errors"][k]
+    assert "E1 never saturates" in report.read_text()
 
 
 def test_npz_record_form(tmp_path, capsys):
@@ -111,7 +120,7 @@ def test_headerless_csv_and_bad_inputs(tmp_path, capsys):
 
 
 def test_a_measure_that_cannot_be_computed_is_null_with_its_reason(tmp_path, capsys):
-    # two plateaus with tiny noise: no scaling region for the correlation sum,
+    # two plateaus with tiny noise: no dynamics to embed (noise around two levels),
     # the other measures still come out
     rng = np.random.default_rng(0)
     x = np.r_[np.zeros(500), np.ones(1500)] + 1e-3 * rng.standard_normal(2000)
@@ -119,12 +128,13 @@ def test_a_measure_that_cannot_be_computed_is_null_with_its_reason(tmp_path, cap
     np.savetxt(path, x[:, None], delimiter=",", header="P1", comments="")
     assert main(["analyze", str(path), "--json", "--quick", "--out", str(tmp_path)]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert data["Dc"] is None and "usable points" in data["errors"]["Dc"]
+    assert data["Dc"] is None and data["errors"]["Dc"]
+    assert f"Dc: not computed: {data['errors']['Dc']}" in data["summary"]
     assert data["Dsigma"] is not None and len(data["rms_d"]) == 5
     assert "Dsigma" not in data["errors"]
     # the human form says why, too
     assert main(["analyze", str(path), "--quick", "--out", str(tmp_path)]) == 0
-    assert "Dc not computed" in capsys.readouterr().out
+    assert "Dc: not computed:" in capsys.readouterr().out
 
 
 # --- study maths (pure) ----------------------------------------------------------------
@@ -229,17 +239,18 @@ def test_study_end_to_end_through_embedded_fwsim(tmp_path):
     for lv in data["levels"]:
         for k in KEYS:
             assert k in lv
-        assert np.isfinite(lv["Dc"]) and lv["Dc"] > 0
+        assert lv["Dc"] is None or lv["Dc"] > 0  # left out where it does not converge
     assert [row[0] for row in data["table_4_2"]["rows"]] == names
     for _, lag, dim, theiler in data["table_4_2"]["rows"]:
-        assert lag >= 1 and dim >= 1 and theiler >= lag  # the window spans >= dim * lag
+        # no dimension where Cao's E1 never saturates; the window spans >= the lag
+        assert lag >= 1 and (dim is None or dim >= 1) and theiler >= lag
     pct = data["table_4_4"]["percent_change"]
     assert set(pct) >= {"Dc", "Dsigma", "lambda1", "K2_mean", "rms_d4", "rms_a5"}
     assert all(v[0] == 0.0 for v in pct.values() if v[0] is not None)
     assert data["most_sensitive"]["measure"] in pct
     assert Path(data["report"]).is_file()
     folder = Path(data["report"]).parent
-    for name in ("LL_correlation_dimension", "NL_lyapunov", "sensitivity"):
+    for name in ("LL_mutual_information", "NL_cao", "sensitivity"):
         assert (folder / f"{name}.png").is_file()
 
 
@@ -255,7 +266,7 @@ def test_record_form_fetches_the_record_from_the_firmware(fwsim, link, tmp_path,
     assert data["source"] == f"record {rid}" and data["n"] == p1.size
     ref = analyze_series(p1, 1000.0, AnalysisOptions.quick()).to_json()
     for k in ("lag", "embedding_dim", "Dc", "Dsigma", "lambda1", "K2_mean"):
-        assert data[k] == pytest.approx(ref[k], rel=1e-12)
+        assert data[k] == (None if ref[k] is None else pytest.approx(ref[k], rel=1e-12))
     assert data["fs"] == pytest.approx(1000.0)
     # a column the record does not have: the error lists the record's columns
     rc = main(["--connect", fwsim.endpoint, "analyze", str(rid), "--column", "P3",

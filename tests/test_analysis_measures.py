@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from analysis_signals import henon, logistic
 from scipy.signal import lfilter
 from scipy.spatial.distance import pdist
 
@@ -22,6 +23,7 @@ from ground_station.analysis import (
     correlation_entropy,
     correlation_sum,
     delay_embed,
+    determinism_test,
     max_lyapunov,
     mutual_information,
     optimum_lag,
@@ -33,26 +35,6 @@ from ground_station.analysis.embedding import nearest_neighbours
 from ground_station.analysis.variance_fractal import dyadic_steps
 from ground_station.errors import GcsError
 from ground_station.wavelets import multilevel_rms
-
-
-def henon(n: int, burn: int = 1000) -> np.ndarray:
-    x, y = 0.1, 0.1
-    out = np.empty(n)
-    for i in range(n + burn):
-        x, y = 1.0 - 1.4 * x * x + y, 0.3 * x
-        if i >= burn:
-            out[i - burn] = x
-    return out
-
-
-def logistic(n: int, burn: int = 1000) -> np.ndarray:
-    v = 0.3
-    out = np.empty(n)
-    for i in range(n + burn):
-        v = 4.0 * v * (1.0 - v)
-        if i >= burn:
-            out[i - burn] = v
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -111,25 +93,30 @@ def test_correlation_sum_equals_brute_force_with_theiler_window():
 
 
 def test_henon_correlation_dimension(hen):
-    res = correlation_dimension(hen, 3, 1)
+    res = correlation_dimension(hen, 2, 1)
     # GP 1983: 1.21 +- 0.01 with far more points; 5000 points and an automatic
     # scaling region leave a few hundredths either way
+    assert res.dims.tolist() == [1, 2, 3, 4, 5]
     assert res.slopes[1] == pytest.approx(1.21, abs=0.06)
-    assert res.slopes[2] == pytest.approx(1.21, abs=0.08)
-    assert res.dimension == res.slopes[2]
+    assert res.plateau == (2, 3, 4)
+    assert res.dimension == pytest.approx(np.mean(res.slopes[1:4]))
+    assert res.dimension == pytest.approx(1.21, abs=0.06)
     assert res.fit.r2 > 0.99
     assert res.fit.hi - res.fit.lo >= 4
 
 
-def test_white_noise_fills_the_embedding_space(white):
-    res = correlation_dimension(white, 4, 1)
-    np.testing.assert_allclose(res.slopes, [1, 2, 3, 4], atol=0.15)
+def test_white_noise_fills_the_embedding_space_and_has_no_d2(white):
+    res = correlation_dimension(white, 2, 1)
+    np.testing.assert_allclose(res.slopes[:4], [1, 2, 3, 4], atol=0.15)
+    # the slope keeps rising with m: no plateau, no dimension, and the reason says so
+    assert res.dimension is None and res.plateau == ()
+    assert "does not settle" in res.reason
 
 
 def test_sine_correlation_dimension_is_one(sine):
-    res = correlation_dimension(sine, 3, 35)
-    assert res.slopes[1] == pytest.approx(1.0, abs=0.05)
-    assert res.slopes[2] == pytest.approx(1.0, abs=0.05)
+    res = correlation_dimension(sine, 2, 35)
+    np.testing.assert_allclose(res.slopes[1:4], 1.0, atol=0.05)
+    assert res.dimension == pytest.approx(1.0, abs=0.05)
 
 
 def test_correlation_dimension_rejects_constant():
@@ -141,11 +128,12 @@ def test_correlation_dimension_rejects_constant():
 
 
 def test_cao_henon_needs_two_dimensions_and_is_deterministic(hen):
-    res = cao_embedding_dimension(hen, 1, 6)
+    res = cao_embedding_dimension(hen, 1, 6, theiler=3)
     assert res.embedding_dim == 2
-    assert res.saturated
+    assert res.saturated and "plateau" in res.reason
     assert np.all(res.E1[1:] > 0.9)
-    assert res.deterministic
+    det = determinism_test(hen, res, 3)
+    assert not det.stochastic and det.prediction_ratio < 0.05
 
 
 def test_cao_sine_embeds_in_two(sine):
@@ -156,11 +144,24 @@ def test_cao_sine_embeds_in_two(sine):
 
 def test_cao_white_noise_is_random(white):
     res = cao_embedding_dimension(white, 1, 6)
-    assert not res.deterministic
     np.testing.assert_allclose(res.E2, 1.0, atol=0.1)
-    # E1 keeps climbing for noise: no small dimension is enough
-    assert res.embedding_dim >= 5
+    # E1 keeps climbing for noise: it never saturates, and no dimension is claimed
+    assert res.embedding_dim is None and not res.saturated
+    assert "never saturates" in res.reason
     assert np.all(np.diff(res.E1) > 0)
+    det = determinism_test(white, res, 1)
+    assert det.random and det.stochastic
+
+
+def test_determinism_test_calls_a_random_walk_stochastic():
+    # a fixed |E2 - 1| tolerance called correlated noise deterministic: E2 departs from
+    # 1 here, yet the neighbours predict no better than persistence (ratio ~ sqrt 2)
+    walk = np.cumsum(np.random.default_rng(4).standard_normal(4000))
+    cao = cao_embedding_dimension(walk, 100, 6, theiler=300)
+    assert np.max(np.abs(cao.E2 - 1.0)) > 0.1
+    det = determinism_test(walk, cao, 300)
+    assert det.stochastic and not det.random
+    assert det.prediction_ratio > 1.1 and det.surrogate_ratio == pytest.approx(1.0, abs=0.05)
 
 
 # --- mutual information ------------------------------------------------------------
@@ -200,7 +201,20 @@ def test_optimum_lag_is_the_autocorrelation_zero_of_ar2():
 def test_optimum_lag_reports_no_minimum_for_a_monotone_decay():
     x = np.cumsum(np.random.default_rng(0).standard_normal(4000))  # MI only falls slowly
     res = optimum_lag(x, 20)
-    assert not res.found and res.lag == 20
+    assert not res.found and res.lag == 20 and res.method == "max_lag"
+    assert "stays correlated" in res.reason
+
+
+def test_optimum_lag_of_a_map_is_one_and_ripples_are_not_minima(hen):
+    res = optimum_lag(hen, 60)
+    assert res.lag == 1 and res.method == "map"
+    # a sine's MI is flat past its first drop, rippled by the bins: no minimum is
+    # significant there and the lag falls back to the autocorrelation zero
+    s = np.sin(2 * np.pi * np.arange(6000) / 200) + 0.01 * np.random.default_rng(1).standard_normal(
+        6000)
+    res = optimum_lag(s, 300)
+    assert res.method == "acf_zero" and abs(res.lag - 50) <= 2
+    assert 2 < res.bias / res.bias_sd  # the bias level is measured, and stands out of its spread
 
 
 def test_mutual_information_rejects_bad_lag():
@@ -214,7 +228,7 @@ def test_mutual_information_rejects_bad_lag():
 def test_henon_lyapunov(hen):
     res = max_lyapunov(hen, 2, 1, fs=1.0)
     assert res.lambda_per_step == pytest.approx(0.419, abs=0.04)
-    assert res.pairs > 4000
+    assert res.pairs > 1500  # thinned evenly to max_points
 
 
 def test_logistic_lyapunov_is_ln2():
@@ -223,19 +237,36 @@ def test_logistic_lyapunov_is_ln2():
     assert res.lambda_per_s == pytest.approx(1000.0 * res.lambda_per_step)
 
 
-def test_sine_lyapunov_is_zero(sine):
+def test_sine_lyapunov_gives_no_value(sine):
     res = max_lyapunov(sine, 2, 35, theiler=150)
-    assert abs(res.lambda_per_step) < 1e-3
+    # the divergence never rises: no exponential divergence, and no value
+    assert res.lambda_per_step is None and res.lambda_per_s is None
+    assert res.rise < 1.0 and "no exponential divergence" in res.reason
 
 
-def test_noisy_sine_lyapunov_skips_the_noise_jump(sine):
+def test_noisy_sine_lyapunov_is_not_the_noise_jump(sine):
     noisy = sine + 0.01 * np.random.default_rng(2).standard_normal(sine.size)
     res = max_lyapunov(noisy, 3, 35, theiler=150)
-    # the first step jumps from noise-close to noise-free separation at once
+    # the first step jumps from noise-close to noise-free separation at once; that
+    # jump is not a rise of the curve, so there is no value
     assert res.divergence[1] - res.divergence[0] > 0.5
-    assert res.fit.lo == 1 and abs(res.lambda_per_step) < 0.01
+    assert res.lambda_per_step is None
     forced = max_lyapunov(noisy, 3, 35, theiler=150, fit_steps=(0, 3))
     assert forced.lambda_per_step > 0.3  # what fitting that jump would report
+
+
+def test_lorenz_lyapunov_is_fitted_mid_rise():
+    from analysis_signals import lorenz_x
+
+    x = lorenz_x(5000, 0.01)
+    res = max_lyapunov(x, 3, 17, fs=100.0, theiler=150)
+    # followed to the plateau, fitted between 20 % and 70 % of the rise (0.906 1/s)
+    assert res.plateau_step > 300 and res.steps[-1] > res.plateau_step
+    assert 10 < res.fit.lo < res.fit.hi < res.plateau_step
+    assert res.lambda_per_s == pytest.approx(0.906, rel=0.2)
+    # the former fit (4 m lag steps from step 1) is well off
+    early = max_lyapunov(x, 3, 17, fs=100.0, theiler=150, fit_steps=(1, 12))
+    assert early.lambda_per_s > 1.3
 
 
 def test_quantised_series_keep_their_answers():
@@ -258,40 +289,38 @@ def test_lyapunov_rejects_bad_fs(hen):
 
 
 def test_henon_correlation_entropy(hen):
-    k = [correlation_entropy(hen, m, 1).mean for m in (2, 4)]
-    # K2 falls towards 0.325 as m grows (GP 1983); at m = 4 it is within 0.1
-    assert k[1] == pytest.approx(0.33, abs=0.1)
-    assert k[0] > k[1]
+    res = correlation_entropy(correlation_dimension(hen, 2, 1, max_dim=6))
+    # K2(m) falls towards 0.325 as m grows (GP 1983); the limit is within 0.1
+    assert res.dims.tolist() == [2, 3, 4, 5]
+    assert res.k2_by_dim[0] > res.k2_by_dim[-1]
+    assert res.value == pytest.approx(0.33, abs=0.1)
+    assert res.value < 0.419  # below lambda1 (Pesin)
 
 
 def test_logistic_correlation_entropy_near_ln2():
-    res = correlation_entropy(logistic(5000), 3, 1)
-    assert res.mean == pytest.approx(np.log(2), abs=0.08)
+    res = correlation_entropy(correlation_dimension(logistic(5000), 2, 1), fs=1.0)
+    assert res.value == pytest.approx(np.log(2), abs=0.08)
 
 
 def test_sine_correlation_entropy_is_zero(sine):
-    assert abs(correlation_entropy(sine, 2, 35).mean) < 0.01
+    res = correlation_entropy(correlation_dimension(sine, 2, 35))
+    np.testing.assert_allclose(res.k2_by_dim, 0.0, atol=0.01)
 
 
 def test_white_noise_entropy_grows_as_radius_shrinks(white):
-    res = correlation_entropy(white, 2, 1)
-    k = res.k2[res.lo : res.hi]
+    res = correlation_entropy(correlation_dimension(white, 2, 1, plateau_len=2))
+    lo, hi = res.ranges[0]
+    k = res.k2[0, lo:hi]
     # K2(r) = -ln C_1(r) for iid noise: it diverges as r -> 0
     assert np.all(np.diff(k) < 0)
-    assert res.mean > 1.0
+    assert np.all(res.k2_by_dim > 1.0)
 
 
-def test_entropy_reuses_matching_gp_only(hen):
-    hen = hen[:2500]
-    gp = correlation_dimension(hen, 2, 1)
-    assert correlation_entropy(hen, 2, 1, gp=gp).mean == pytest.approx(
-        correlation_entropy(hen, 2, 1).mean
-    )
-    with pytest.raises(AnalysisError, match="dim 2"):
-        correlation_entropy(hen, 3, 1, gp=gp)
-    assert gp.dims.tolist() == [1, 2]
-    only = correlation_dimension(hen, 2, 1, min_dim=2)
-    assert only.dims.tolist() == [2] and only.dimension == gp.dimension
+def test_entropy_needs_the_next_dimension(hen):
+    gp = correlation_dimension(hen[:2500], 2, 1, min_dim=2, max_dim=2, plateau_len=1)
+    assert gp.dims.tolist() == [2]
+    with pytest.raises(AnalysisError, match="dimensions 2 and 3"):
+        correlation_entropy(gp)
 
 
 # --- variance fractal dimension ----------------------------------------------------
@@ -345,7 +374,6 @@ _ENTRY_POINTS = {
     "optimum_lag": lambda x: optimum_lag(x),
     "cao": lambda x: cao_embedding_dimension(x, 1, 3),
     "correlation_dimension": lambda x: correlation_dimension(x, 2, 1),
-    "correlation_entropy": lambda x: correlation_entropy(x, 2, 1),
     "max_lyapunov": lambda x: max_lyapunov(x, 2, 1),
     "variance_fractal_dimension": lambda x: variance_fractal_dimension(x),
     "wavelet_rms": lambda x: wavelet_rms(x),
@@ -374,8 +402,8 @@ def test_measures_are_invariant_under_affine_rescaling(hen):
     assert correlation_dimension(y, 2, 1).dimension == pytest.approx(
         correlation_dimension(x, 2, 1).dimension, rel=1e-6
     )
-    assert correlation_entropy(y, 2, 1).mean == pytest.approx(
-        correlation_entropy(x, 2, 1).mean, rel=1e-6
+    assert correlation_entropy(correlation_dimension(y, 2, 1)).k2_by_dim == pytest.approx(
+        correlation_entropy(correlation_dimension(x, 2, 1)).k2_by_dim, rel=1e-6
     )
     assert max_lyapunov(y, 2, 1).lambda_per_step == pytest.approx(
         max_lyapunov(x, 2, 1).lambda_per_step, rel=1e-6

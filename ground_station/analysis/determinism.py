@@ -15,8 +15,8 @@ whose spread is the tolerance:
   lag ahead than the present value does. It is about 1 for independent noise
   and about ``sqrt 2`` for a random walk (two independent increments against
   one), and well below 1 for a deterministic series. The series is *stochastic*
-  when its best ``q`` over ``d`` is not below the surrogates' mean minus three
-  of their spreads.
+  when its ``q`` at Cao's dimension (the median over ``d`` if there is none)
+  is not below the surrogates' best ``q`` (mean) minus three of their spreads.
 
 The neighbour-based measures (D2, lambda1, K2) mean nothing on a stochastic
 series; the pipeline leaves them out with this test's reason.
@@ -41,7 +41,8 @@ class DeterminismResult:
     Attributes
     ----------
     prediction_ratio : float
-        Best (smallest) ``q(d)`` of the series.
+        ``q`` of the series at Cao's embedding dimension (the median over ``d``
+        when there is none).
     surrogate_ratio, surrogate_sd : float
         Mean and spread of the surrogates' best ``q``.
     e2_deviation : float
@@ -117,7 +118,14 @@ def determinism_test(
                                     max_points=max_points)
         q_s.append(_best(s.prediction_ratio))
         dev_s.append(_dev(s.E2))
-    q, dev = _best(cao.prediction_ratio[:max_dim]), _dev(cao.E2[:max_dim])
+    # the ratio where it counts: at the embedding dimension when Cao found one
+    # (below it the neighbours are false), else the median over the dimensions
+    # (the best of a few noisy values would flatter a random walk)
+    at = cao.embedding_dim
+    qs = cao.prediction_ratio[:max_dim]
+    q = (float(cao.prediction_ratio[at - 1]) if at is not None and at <= max_dim
+         else float(np.median(qs[np.isfinite(qs)])))
+    dev = _dev(cao.E2[:max_dim])
     q_mean, q_sd = float(np.mean(q_s)), float(np.std(q_s, ddof=1))
     envelope = float(np.max(dev_s) + 3.0 * np.std(dev_s, ddof=1))
     random = bool(dev <= envelope)

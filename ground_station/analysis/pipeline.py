@@ -65,9 +65,10 @@ class AnalysisOptions:
     window, step : int
         Stationarity windows (thesis: 1000, 50).
     max_lag : int
-        Largest lag searched (capped at a tenth of the series).
+        Largest lag searched (capped at a twentieth of the series).
     max_dim : int
-        Largest dimension of Cao's test.
+        Largest dimension of Cao's test (fewer when ``(max_dim + 1) lag`` would
+        exceed half the series).
     max_points : int
         Delay vectors of the correlation sums (thinned evenly beyond).
     cao_points, lyap_points : int
@@ -110,6 +111,7 @@ class _Steps:
     def run(self, key: str, fn: Callable[[], T], why_not: str | None = None) -> T | None:
         if why_not is not None:
             self.errors[key] = why_not
+            self.seconds[key] = 0.0  # the contract gives every measure's seconds
             return None
         t0 = time.perf_counter()
         try:
@@ -177,15 +179,18 @@ def analyze_series(
         flags["tsonis"] = (f"the record is short for a dimension of {tsonis.dimension:.2f}: "
                            f"{tsonis.n} samples{orbits}; Tsonis asks for {tsonis.n_min} samples "
                            f"and {tsonis.min_orbits} mean periods")
-    mi = st.run("lag", lambda: optimum_lag(x, min(opt.max_lag, x.size // 10)))
+    mi = st.run("lag", lambda: optimum_lag(x, min(opt.max_lag, x.size // 20)))
     lag = mi.lag if mi else None
     if mi is not None and mi.method == "max_lag":
         flags["lag"] = mi.reason
     if not np.isfinite(period):
         period = float(lag or 1)
     w0 = theiler_window(x.size, lag or 1, period)
+    # the largest embedding window spans at most half the series, so Cao's
+    # averages stay over many points even for a long lag
+    max_dim = min(opt.max_dim, max(3, x.size // (2 * (lag or 1)) - 1))
     cao = st.run("embedding_dim",
-                 lambda: cao_embedding_dimension(x, lag, opt.max_dim, theiler=w0,
+                 lambda: cao_embedding_dimension(x, lag, max_dim, theiler=w0,
                                                  max_points=opt.cao_points),
                  None if lag else "skipped: no lag")
     det = st.run("determinism",

@@ -148,6 +148,7 @@ MEASURE_UNITS = {"lag": "samples", "embedding_dim": "-", "Dc": "-", "Dsigma": "-
 
 def _render_single(data: dict[str, Any]) -> None:
     from rich.console import Console
+    from rich.text import Text
 
     from ground_station.cli.common import table
 
@@ -164,6 +165,18 @@ def _render_single(data: dict[str, Any]) -> None:
         t.add_row(f"rms_{name}1..5", "-" if vals is None else " ".join(f"{v:.4g}" for v in vals),
                   unit, _fmt(data["seconds"].get("wavelet"), ".3f") if name == "d" else "")
     con.print(t)
+    c = data.get("choices", {})
+    said = []
+    if "lag" in c:
+        said.append(f"lag {c['lag']['value']} ({c['lag']['method']})")
+    if "embedding_dim" in c:
+        said.append(f"m {c['embedding_dim']['value'] or 'none'}")
+    if "theiler" in c:
+        said.append(f"Theiler window {c['theiler']['samples']} samples")
+    if "determinism" in c:
+        said.append("stochastic" if c["determinism"]["stochastic"] else "deterministic")
+    if said:
+        con.print("choices: " + ", ".join(said))
     f = data["fundamental"]
     parts = []
     if f["stationarity"]:
@@ -176,11 +189,21 @@ def _render_single(data: dict[str, Any]) -> None:
         parts.append(f"fractal: {f['fractality']['fractal']}")
     if f["tsonis"]:
         ts = f["tsonis"]
-        parts.append(f"Tsonis N_min {ts['n_min']} "
-                     f"({'enough' if ts['sufficient'] else 'too few'} samples)")
+        orbits = "" if ts.get("orbits") is None else f", {ts['orbits']:.0f} mean periods"
+        parts.append(f"Tsonis N_min {ts['n_min']} samples / {ts['min_orbits']} periods "
+                     f"({'enough' if ts['sufficient'] else 'too short'}: {ts['n']} samples"
+                     f"{orbits})")
     con.print(", ".join(parts))
+    # one line per measure: its value, or "not computed: why"
+    for line in data.get("summary", []):
+        style = "yellow" if ": not computed:" in line or "(warning:" in line else ""
+        con.print(Text(line, style=style))
     for k, why in data.get("errors", {}).items():
-        con.print(f"[yellow]{k} not computed:[/yellow] {why}")
+        if k not in MEASURE_UNITS:
+            con.print(f"[yellow]{k} not computed:[/yellow] {why}")
+    for k, why in data.get("flags", {}).items():
+        if k not in MEASURE_UNITS:
+            con.print(f"[yellow]{k}:[/yellow] {why}")
     if data.get("report"):
         con.print(f"report: {data['report']}")
 
@@ -230,9 +253,12 @@ def _single_report(res: Any, title: str, out: str) -> str:
     rep = Report(title, out)
     j = res.to_json()
     rep.section("Measures")
-    rep.table(["measure", "value", "seconds", "not computed because"],
-              [[k, j[k], j["seconds"].get(k), j["errors"].get(k, "")]
+    rep.table(["measure", "value", "seconds", "not computed because / warning"],
+              [[k, j[k], j["seconds"].get(k), j["errors"].get(k, j["flags"].get(k, ""))]
                for k in ("lag", "embedding_dim", "Dc", "Dsigma", "lambda1", "K2_mean")])
+    rep.section("Choices")
+    rep.table(["choice", "how and why"],
+              [[k, v.get("reason", "")] for k, v in j["choices"].items()])
     if res.wavelet is not None:
         rep.table(["level", "rms d", "rms a"],
                   [[i + 1, float(d), float(a)] for i, (d, a) in

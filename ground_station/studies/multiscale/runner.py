@@ -90,7 +90,7 @@ def run_study(vehicle: Any, cfg: StudyConfig, progress: Progress | None = None) 
                                   [float(v) for v in res.wavelet.rms_a] if res.wavelet else nan5,
                                   dict(res.seconds), int(rid),
                                   res.to_json()["fundamental"],
-                                  float(res.correlation.theiler) if res.correlation
+                                  float(res.theiler) if res.theiler is not None
                                   else float("nan")))
             done += 1
             say(text, done / total)

@@ -1,0 +1,199 @@
+"""Known answers through the whole CLI: ``gcs analyze FILE.csv --column x --fs F --json``.
+
+Each signal (generated here, seeded: tests/analysis_signals.py) is written to a
+CSV and analysed by the real entry point ``ground_station.cli.main`` with every
+choice left to the tool: no lag, no dimension, no fit range is passed. One CLI
+run per signal serves all its checks. Tolerances (the issue's): D2 within
+10 %, lambda1 within 20 %, D_sigma within 5 %, the mutual-information lag
+within 20 % of the quarter period; white noise and Brownian motion must come
+out stochastic with D2, lambda1 and K2 left out and the reason said.
+
+Lengths are chosen so each CLI run takes seconds: the maps 3000 points,
+Lorenz 5000 samples at dt 0.01 (65 mean orbits) and 30000 at dt 0.001 (the
+same 30 time units, about 40 orbits: long enough for Tsonis in orbits), the
+sine 6000 samples (30 periods), the noises 4096.
+
+nolds 0.5.2 (an independent implementation; the test extra) is run on the
+same data where it has the measure: ``corr_dim`` (lag 1 only, so the maps),
+``lyap_r`` and ``dfa``; it is given the tool's own lag, dimension, Theiler
+window and fit ranges, so the two estimators are compared, not the choices.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import warnings
+from pathlib import Path
+
+import analysis_signals as sig
+import numpy as np
+import pytest
+
+from ground_station.cli import main
+
+#: name -> (generator, fs in Hz)
+SIGNALS = {
+    "henon": (lambda: sig.henon(3000), 1.0),
+    "logistic": (lambda: sig.logistic(3000), 1.0),
+    "lorenz_dt0.01": (lambda: sig.lorenz_x(5000, 0.01), 100.0),
+    "lorenz_dt0.001": (lambda: sig.lorenz_x(30000, 0.001), 1000.0),
+    "sine": (lambda: sig.noisy_sine(6000, 200.0, noise=0.01, seed=1), 1.0),
+    "white": (lambda: sig.white(4096, seed=2), 1.0),
+    "brownian": (lambda: sig.brownian(4096, seed=3), 1.0),
+}
+
+D2_TOL, LAMBDA_TOL, DSIGMA_TOL, LAG_TOL = 0.10, 0.20, 0.05, 0.20
+
+_RUNS: dict[str, tuple[np.ndarray, dict]] = {}
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("known_answers")
+
+
+def analysed(name: str, folder: Path) -> tuple[np.ndarray, dict]:
+    """The signal and the CLI's JSON for it (one run per signal per session)."""
+    if name not in _RUNS:
+        make, fs = SIGNALS[name]
+        x = make()
+        path = folder / f"{name}.csv"
+        np.savetxt(path, x[:, None], delimiter=",", header="x", comments="", fmt="%.17g")
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            rc = main(["analyze", str(path), "--column", "x", "--fs", repr(fs), "--json",
+                       "--out", str(folder / name)])
+        assert rc == 0
+        _RUNS[name] = (x, json.loads(out.getvalue()))
+    return _RUNS[name]
+
+
+def near(value: float | None, expected: float, rel: float) -> bool:
+    return value is not None and abs(value - expected) <= rel * abs(expected)
+
+
+# --- deterministic signals -------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["henon", "logistic"])
+def test_maps_get_lag_one_and_their_literature_values(name, folder):
+    _, j = analysed(name, folder)
+    lit = sig.LITERATURE[name]
+    assert j["lag"] == 1 and j["choices"]["lag"]["method"] == "map"
+    assert not j["choices"]["determinism"]["stochastic"]
+    assert near(j["Dc"], lit["D2"], D2_TOL), j["choices"]["Dc"]
+    assert near(j["lambda1"], lit["lambda1"], LAMBDA_TOL), j["choices"]["lambda1"]
+    # the dimension reported is the one used, and the plateau starts there
+    assert j["choices"]["Dc"]["plateau_dims"][0] == j["embedding_dim"]
+    # Pesin: K2 <= lambda1 for one positive exponent (within the flag's 10 %)
+    assert j["K2_mean"] is not None and "K2_mean" not in j["flags"]
+    assert j["K2_mean"] <= 1.1 * j["lambda1"]
+
+
+@pytest.mark.parametrize("name", ["lorenz_dt0.01", "lorenz_dt0.001"])
+def test_lorenz_at_two_sampling_rates(name, folder):
+    _, j = analysed(name, folder)
+    lit = sig.LITERATURE["lorenz"]
+    dt = 1.0 / j["fs"]
+    c = j["choices"]
+    # the lag is a time, not a sample count: ~0.17 time units at either rate
+    # (first mutual-information minimum of Lorenz x, Fraser and Swinney 1986)
+    assert c["lag"]["method"] == "mi_minimum"
+    assert j["lag"] * dt == pytest.approx(0.17, rel=LAG_TOL)
+    assert j["embedding_dim"] == 3 and c["embedding_dim"]["saturated"]
+    assert near(j["Dc"], lit["D2"], D2_TOL), c["Dc"]
+    assert near(j["lambda1"], lit["lambda1"], LAMBDA_TOL), c["lambda1"]
+    assert near(j["Dsigma"], lit["Dsigma"], DSIGMA_TOL), c["Dsigma"]
+    # the Rosenstein fit sits in the mid-rise, past the first steps, before the plateau
+    a, b = c["lambda1"]["fit_steps"]
+    assert 0 < a < b < c["lambda1"]["plateau_step"]
+    assert j["fundamental"]["tsonis"]["sufficient"]
+    assert j["K2_mean"] is None or j["K2_mean"] <= 1.1 * j["lambda1"] or "K2_mean" in j["flags"]
+
+
+def test_noisy_sine_lag_dimension_and_no_lyapunov(folder):
+    _, j = analysed("sine", folder)
+    quarter = 200.0 / 4
+    assert j["lag"] == pytest.approx(quarter, rel=LAG_TOL), j["choices"]["lag"]
+    assert near(j["Dc"], sig.LITERATURE["sine"]["D2"], D2_TOL), j["choices"]["Dc"]
+    # a periodic signal: the divergence never rises above the noise, no value
+    assert j["lambda1"] is None
+    assert "no exponential divergence" in j["errors"]["lambda1"]
+    assert any(line.startswith("lambda1: not computed:") for line in j["summary"])
+
+
+# --- stochastic signals -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["white", "brownian"])
+def test_noise_is_flagged_stochastic_and_its_measures_left_out(name, folder):
+    _, j = analysed(name, folder)
+    assert j["choices"]["determinism"]["stochastic"]
+    for key in ("Dc", "lambda1", "K2_mean"):
+        assert j[key] is None
+        assert "stochastic" in j["errors"][key]
+        assert f"{key}: not computed: the series is stochastic" in "\n".join(j["summary"])
+    assert near(j["Dsigma"], sig.LITERATURE[name]["Dsigma"], DSIGMA_TOL)
+    # the contract keys stay, with each measure's seconds
+    assert set(j["seconds"]) >= {"lag", "embedding_dim", "Dc", "Dsigma", "lambda1", "K2_mean"}
+
+
+def test_json_says_every_choice_and_why(folder):
+    _, j = analysed("lorenz_dt0.01", folder)
+    c = j["choices"]
+    assert set(c) >= {"lag", "embedding_dim", "determinism", "theiler", "Dc", "lambda1",
+                      "K2_mean", "Dsigma"}
+    for key in c:
+        assert c[key]["reason"], key
+    assert c["theiler"]["samples"] == j["theiler"] >= j["lag"] * j["embedding_dim"]
+    assert len(c["embedding_dim"]["E1"]) == len(c["embedding_dim"]["E2"])
+    assert c["Dc"]["fit_radii"][0] < c["Dc"]["fit_radii"][1]
+    assert len(j["summary"]) == 6 and j["summary"][2].startswith("Dc: 2.")
+
+
+# --- nolds on the same data ---------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def nolds():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import nolds as module
+    return module
+
+
+def _quiet(fn, *args, **kwargs):
+    # nolds warns that RANSAC needs scikit-learn and falls back to a least-squares fit
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return fn(*args, **kwargs)
+
+
+@pytest.mark.parametrize("name", ["henon", "logistic"])
+def test_nolds_corr_dim_agrees_on_the_maps(name, folder, nolds):
+    x, j = analysed(name, folder)
+    lo, hi = j["choices"]["Dc"]["fit_radii"]
+    rvals = np.logspace(np.log10(lo), np.log10(hi), 10)
+    ref = _quiet(nolds.corr_dim, x, j["embedding_dim"], rvals=rvals, fit="poly")
+    assert j["Dc"] == pytest.approx(ref, rel=D2_TOL)
+
+
+@pytest.mark.parametrize("name", ["henon", "logistic", "lorenz_dt0.01"])
+def test_nolds_lyap_r_agrees(name, folder, nolds):
+    x, j = analysed(name, folder)
+    c = j["choices"]["lambda1"]
+    a, b = c["fit_steps"]
+    if name.startswith("lorenz"):
+        x = x[:3000]  # nolds keeps an N x N distance matrix
+    ref = _quiet(nolds.lyap_r, x, emb_dim=j["embedding_dim"], lag=j["lag"],
+                 min_tsep=j["theiler"], trajectory_len=b + 1, fit_offset=a, fit="poly")
+    assert j["lambda1"] == pytest.approx(ref * j["fs"], rel=LAMBDA_TOL)
+
+
+def test_nolds_dfa_agrees_with_dsigma_on_brownian_motion(folder, nolds):
+    x, j = analysed("brownian", folder)
+    alpha = _quiet(nolds.dfa, x, fit_exp="poly")
+    # DFA of fractional Brownian motion: alpha = H + 1; D_sigma = 2 - H
+    assert j["Dsigma"] == pytest.approx(3.0 - alpha, rel=DSIGMA_TOL)

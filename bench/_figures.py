@@ -1,7 +1,7 @@
 """The one place that prints benchmark figures, so every bench script reads alike.
 
 Text: one line per figure, ``bench: NAME = VALUE UNIT`` (names stable over time,
-design.md). ``--json``: one object ``{NAME: {"value": V, "unit": U}}``.
+docs/contract.md). ``--json``: one object ``{NAME: {"value": V, "unit": U}}``.
 """
 
 from __future__ import annotations

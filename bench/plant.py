@@ -1,6 +1,6 @@
 """Plant speed: compiled RK4 kernel alone, and against solve_ivp in the same loop.
 
-Figures (design.md, Benchmarks):
+Figures (docs/contract.md, Benchmarks):
 
 - ``plant_rt_factor``: simulated seconds per wall second of the plant alone on
   one core: ``plant_run`` over 10 s of ticks at the reference ``n_sub``, the

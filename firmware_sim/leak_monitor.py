@@ -52,6 +52,8 @@ import numba as nb
 import numpy as np
 import pywt
 
+from shared.events import Kind, severity, text
+
 __all__ = [
     "DB8_DEC_HI",
     "DB8_DEC_LO",
@@ -268,6 +270,13 @@ class MonitorEvent:
     severity: int = 6
 
 
+
+def _say(kind: str, event: Kind, detail: str, sev: int | None = None) -> MonitorEvent:
+    """A monitor event with its STATUSTEXT in the one format :mod:`shared.events` gives."""
+    return MonitorEvent(kind, {}, text(event, detail=detail), severity(event) if sev is None
+                        else sev)
+
+
 class LeakMonitor:
     """Baseline, change in percent and alarm with hysteresis over window RMS values.
 
@@ -366,7 +375,7 @@ class LeakMonitor:
         self._capturing = None
         self._beyond = 0
         return [
-            MonitorEvent("baseline", {}, f"LKM baseline d4 {value * 1e6:.3f} um", 6)
+            _say("baseline", Kind.LEAK_BASELINE, f"baseline d4 {value * 1e6:.3f} um")
         ]
 
     def capture(self) -> list[MonitorEvent]:
@@ -376,22 +385,21 @@ class LeakMonitor:
         """
         self._capturing = []
         return [
-            MonitorEvent(
-                "baseline", {}, f"LKM capturing baseline over {self.capture_windows} windows", 6
-            )
+            _say("baseline", Kind.LEAK_BASELINE,
+                 f"capturing baseline over {self.capture_windows} windows")
         ]
 
     def reset(self) -> list[MonitorEvent]:
         """Forget baseline and alarm (MAV_CMD_USER_3 p1=0)."""
         events = []
         if self.alarm:
-            events.append(MonitorEvent("clear", {}, "LKM alarm cleared by reset", 5))
+            events.append(_say("clear", Kind.LEAK_CLEARED, "by reset"))
         self.baseline = math.nan
         self.alarm = False
         self.last_delta = math.nan
         self._capturing = None
         self._beyond = 0
-        events.append(MonitorEvent("baseline", {}, "LKM reset: no baseline", 6))
+        events.append(_say("baseline", Kind.LEAK_BASELINE, "reset: no baseline"))
         return events
 
     @property
@@ -432,7 +440,7 @@ class LeakMonitor:
                     events += self.set_baseline(mean)
                 else:
                     events.append(
-                        MonitorEvent("baseline", {}, "LKM capture failed: d4 RMS is zero", 4)
+                        _say("baseline", Kind.LEAK_BASELINE, "capture failed: d4 RMS is zero", 4)
                     )
         d = self.delta(rms)
         self.last_delta = d
@@ -443,19 +451,11 @@ class LeakMonitor:
             self._beyond = self._beyond + 1 if self._beyond_threshold(d) else 0
             if self._beyond >= self.confirm:
                 self.alarm = True
-                events.append(
-                    MonitorEvent(
-                        "alarm",
-                        {},
-                        f"LKM ALARM leakage suspected: d4 change {d:+.1f}% "
-                        f"(thr {self.threshold_pct:.1f}%)",
-                        4,
-                    )
-                )
+                events.append(_say("alarm", Kind.LEAK_ALARM,
+                                   f"leakage suspected: d4 change {d:+.1f}% "
+                                   f"(thr {self.threshold_pct:.1f}%)"))
         elif self._below_clear(d):
             self.alarm = False
             self._beyond = 0
-            events.append(
-                MonitorEvent("clear", {}, f"LKM alarm cleared: d4 change {d:+.1f}%", 5)
-            )
+            events.append(_say("clear", Kind.LEAK_CLEARED, f"d4 change {d:+.1f}%"))
         return events

@@ -2,7 +2,7 @@
 
 Conventions: time ``t`` in s (1-D float array, usually the tick times
 ``k * 1e-3``), ``amplitude`` in m, result in m with the shape of ``t``. Profile
-ids follow RUN_EXPERIMENT p1 (design.md): 0 step, 1 alternating step,
+ids follow RUN_EXPERIMENT p1 (docs/contract.md): 0 step, 1 alternating step,
 2 random step, 3 sine, 4 variable step (thesis Fig. 6.1), 6 chirp (a logarithmic
 sine sweep for identification, appendix B). Profile 5 (special:
 ``r - y`` of an earlier record, the IFT special experiment) needs a record and is

@@ -2,7 +2,7 @@
 
 A FOPID ``rho = [Kp, Ki, Kd, lambda, mu]`` becomes ``FOPID_KP..FOPID_MU``; a prefilter
 ``k prod(s+z) / prod(s+p)`` becomes ``PF_ENABLE, PF_K, PF_NZ, PF_Z1..4, PF_NP, PF_P1..4``
-(design.md). The design, the studies and the monitor all ask this module.
+(docs/contract.md). The design, the studies and the monitor all ask this module.
 """
 
 from __future__ import annotations

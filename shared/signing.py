@@ -17,6 +17,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from shared import events
+from shared.events import Kind
 from shared.wire import frame_is_signed
 
 __all__ = [
@@ -52,12 +54,14 @@ def refusal_text(verdict: str, msg_type: str) -> str:
     ``"refused VERDICT MSG: reason"``: the lead is what :func:`is_refusal` keys on,
     the reason tells the three refusals apart for people.
     """
-    return f"refused {verdict} {msg_type}: {_REFUSAL_REASONS[verdict]}"
+    return events.text(Kind.REFUSED, verdict, f"{msg_type}: {_REFUSAL_REASONS[verdict]}")
 
 
 def is_refusal(text: str, msg_type: str) -> bool:
     """True when ``text`` is the firmware refusing a ``msg_type`` frame for its signature."""
-    return text.startswith(tuple(f"refused {v} {msg_type}" for v in _REFUSAL_REASONS))
+    event = events.parse(text)
+    return (event is not None and event.kind is Kind.REFUSED and event.subject in _REFUSAL_REASONS
+            and event.detail.startswith(f"{msg_type}:"))
 
 _EPOCH_2015 = 1420070400  # MAVLink signing timestamps count 10 us units from 2015-01-01
 #: a stream first seen may lag our clock by at most this (10 us units): one minute,

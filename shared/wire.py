@@ -66,6 +66,13 @@ __all__ = [
     "LOG_DATA_LEN",
     "text_field",
     "shortest_float32",
+    "CONTROLLER_MODES",
+    "command_name",
+    "enum_name",
+    "result_name",
+    "STATUSTEXT_LEN",
+    "split_statustext",
+    "StatusTextJoiner",
 ]
 
 FW_COMPID = 1
@@ -87,6 +94,38 @@ PROFILES: dict[int, str] = {
     6: "chirp",
 }
 PROFILE_IDS: dict[str, int] = {name: pid for pid, name in PROFILES.items()}
+
+#: CTL_MODE values (the firmware's controller; HEARTBEAT custom_mode carries it too)
+CONTROLLER_MODES: dict[int, str] = {0: "FOPID", 1: "QFT", 2: "PID", 3: "open loop"}
+
+#: names of this project's own commands (MAV_CMD_USER_1..3 in pymavlink's table)
+_OWN_COMMANDS = {
+    CMD_RUN_EXPERIMENT: "RUN_EXPERIMENT",
+    CMD_ABORT_EXPERIMENT: "ABORT_EXPERIMENT",
+    CMD_LEAK_MONITOR: "LEAK_MONITOR",
+}
+
+
+def enum_name(enum: str, value: int) -> str:
+    """A MAVLink enum value's name without its prefix (``MAV_RESULT``, 4 -> ``FAILED``).
+
+    Values pymavlink does not know come back as their number.
+    """
+    entry = mavlink.enums.get(enum, {}).get(int(value))
+    if entry is None or entry.name.endswith("_ENUM_END"):
+        return str(int(value))
+    return entry.name.removeprefix(enum + "_")
+
+
+def command_name(command: int) -> str:
+    """A command's name: ``RUN_EXPERIMENT`` for ours, pymavlink's otherwise
+    (``SET_MESSAGE_INTERVAL``), the number for an unknown one."""
+    return _OWN_COMMANDS.get(int(command)) or enum_name("MAV_CMD", command)
+
+
+def result_name(result: int) -> str:
+    """A COMMAND_ACK result's name (``ACCEPTED``, ``DENIED``, ``IN_PROGRESS``...)."""
+    return enum_name("MAV_RESULT", result)
 
 #: messages that change firmware state: with signing on they must be signed
 STATE_CHANGING_MSGIDS = frozenset(
@@ -155,6 +194,57 @@ def text_field(value: bytes | str) -> str:
     if isinstance(value, bytes):
         value = value.decode("ascii", errors="replace")
     return str(value).split("\x00", 1)[0]
+
+
+# --- STATUSTEXT --------------------------------------------------------------
+
+#: bytes of text in one STATUSTEXT
+STATUSTEXT_LEN = 50
+
+
+def split_statustext(text: str, text_id: int) -> list[tuple[bytes, int, int]]:
+    """``(chunk, id, chunk_seq)`` per STATUSTEXT carrying ``text``.
+
+    Non-ASCII characters become ``?``. A text that fits travels alone with id 0. A
+    longer one is cut into 50-byte chunks sharing ``text_id`` (1..65535); a chunk
+    shorter than 50 bytes ends it (an empty one when the text fills its last chunk),
+    as the MAVLink spec has it.
+    """
+    # ASCII: pymavlink decodes char[] fields as ASCII, so anything else would arrive as
+    # replacement characters (and break the 50-byte chunk rule on the other side)
+    raw = text.encode("ascii", errors="replace")
+    if len(raw) <= STATUSTEXT_LEN:
+        return [(raw, 0, 0)]
+    if not 1 <= text_id <= 0xFFFF:
+        raise ValueError(f"text_id must be in 1..65535, got {text_id}")
+    chunks = [raw[i : i + STATUSTEXT_LEN] for i in range(0, len(raw), STATUSTEXT_LEN)]
+    if len(chunks[-1]) == STATUSTEXT_LEN:
+        chunks.append(b"")
+    return [(c, text_id, seq) for seq, c in enumerate(chunks)]
+
+
+class StatusTextJoiner:
+    """Joins STATUSTEXT chunks back into whole texts, per sender and text id."""
+
+    def __init__(self) -> None:
+        self._parts: dict[tuple[int, int], list[bytes]] = {}
+
+    def add(self, sender: int, msg) -> str | None:
+        """Take one STATUSTEXT from ``sender``; the whole text once complete, else None."""
+        raw = msg.text if isinstance(msg.text, bytes) else str(msg.text).encode()
+        raw = raw.split(b"\x00", 1)[0]
+        text_id = int(getattr(msg, "id", 0) or 0)
+        if not text_id:
+            return raw.decode("utf-8", errors="replace")
+        key = (sender, text_id)
+        parts = self._parts.setdefault(key, [])
+        parts.append(raw)
+        if len(raw) < STATUSTEXT_LEN:
+            del self._parts[key]
+            return b"".join(parts).decode("utf-8", errors="replace")
+        if len(parts) > 64:  # a lost last chunk must not grow this forever
+            del self._parts[key]
+        return None
 
 
 # --- frames -------------------------------------------------------------------

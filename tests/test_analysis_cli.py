@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from contract_doc import missing_json_keys
 from scipy.signal import lfilter
 
 from ground_station.analysis import AnalysisOptions, analyze_series
@@ -52,6 +53,7 @@ def test_csv_json_has_the_design_keys_and_matches_the_library(csv_file, tmp_path
                "--out", str(tmp_path / "rep")])
     assert rc == 0
     data = json.loads(capsys.readouterr().out)
+    assert missing_json_keys(data, "analyze") == []
     for k in KEYS:
         assert k in data
     assert len(data["rms_d"]) == 5 and len(data["rms_a"]) == 5

@@ -50,7 +50,7 @@ def test_qft_integrator_split_is_exact():
 
 
 def test_qft_margins_match_plant_params_sanity_check():
-    # plant-params.md: about 38 rad/s crossover and 58 deg phase margin.
+    # docs/plant.md reference values: about 38 rad/s crossover and 58 deg phase margin.
     def loop(w):
         return controller_freqresp(1, None, w) * nominal_plant_freqresp(w)
 

@@ -1,7 +1,7 @@
 """``gcs design`` end to end through real fwsim processes and the real link.
 
 * the CLI (``gcs --embedded design --quick --json``) in its own process, which starts
-  its own firmware: structure of the JSON (design.md keys), the trends it measured,
+  its own firmware: structure of the JSON (docs/contract.md keys), the trends it measured,
   the report, and resuming from the checkpoints without rerunning anything;
 * the same design run over two firmware at once (one thread per vehicle) gives the
   same result bit for bit (lockstep, seeded) and leaves the FTC on both.
@@ -16,6 +16,7 @@ import sys
 
 import numpy as np
 import pytest
+from contract_doc import missing_json_keys
 
 pytestmark = [pytest.mark.fil, pytest.mark.slow]
 
@@ -37,6 +38,7 @@ def quick(tmp_path_factory):
 
 def test_json_has_the_contract_keys(quick):
     d, _ = quick
+    assert missing_json_keys(d, "design") == []
     assert {"rho", "iterations"} <= set(d["ift_base"])
     for it in d["ift_base"]["iterations"]:
         assert len(it["rho"]) == 5 and it["J"] > 0
@@ -175,48 +177,38 @@ def test_special_experiment_reruns_its_source_on_a_firmware_that_lacks_it(fwsim_
 
 def test_ctrl_c_aborts_the_running_experiment_and_restores_every_parameter(fwsim_factory,
                                                                            tmp_path):
-    """SIGINT to ``gcs design --quick`` once IFT has moved the gains: the firmware's whole
-    parameter table is as it was before the run (it was left at an IFT iterate) and the
-    experiment that was running ended aborted."""
-    import signal
-    import time
+    """SIGINT to ``gcs design --quick`` on two firmware once IFT has moved the gains: each
+    firmware's whole parameter table is as it was before the run (it was left at an IFT
+    iterate) and the experiment that was running ended aborted."""
+    from interrupting import interrupt_gcs_mid_run
 
     from ground_station.link import connect
 
-    fw = fwsim_factory(sysid=5, clock="realtime")  # experiments take their real time
-    with connect(connect=[fw.endpoint]) as lk:
-        v = lk.vehicle(5, timeout=15)
-        v.param_set("FOPID_KP", 120.0)  # values no design step would choose
-        v.param_set("SUP_ERR_MAX", 0.04)
-        before = v.param_list()
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "ground_station.cli", "design", "--quick", "--no-report",
-             "--out", str(tmp_path / "d"), "--connect", fw.endpoint, "--sysid", "5"],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-        try:
-            deadline = time.monotonic() + 90
-            # wait for an IFT iterate (neither the value before nor the start 35) ...
-            while v.param_get("FOPID_KP") in (120.0, 35.0):
-                assert proc.poll() is None, proc.communicate()[1][-2000:]
-                assert time.monotonic() < deadline, "IFT never moved FOPID_KP"
-                time.sleep(0.2)
-            # ... and an experiment running with it
-            for ack in v.messages(["COMMAND_ACK"], timeout=30):
-                if ack.command == 31010 and ack.result == 5 and ack.progress >= 2:
-                    break
-                assert time.monotonic() < deadline, "no experiment ran after the update"
-            proc.send_signal(signal.SIGINT)
-            _, err = proc.communicate(timeout=60)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-        assert proc.returncode == 130, err[-2000:]
-        after = v.param_list()
-        changed = {k: (before[k], after.get(k)) for k in before if after.get(k) != before[k]}
-        assert not changed, changed
-        last = max(v.log_entries(), key=lambda e: e["id"])
-        assert v.fetch_record(last["id"]).meta["aborted"] is True
+    fws = [fwsim_factory(sysid=s, clock="realtime") for s in (5, 6)]  # runs take real time
+    eps = [a for fw in fws for a in ("--connect", fw.endpoint)]
+    with connect(connect=[fw.endpoint for fw in fws]) as lk:
+        lk.wait_vehicles(2, timeout=20.0)
+        vs = [lk.vehicle(s) for s in (5, 6)]
+        for v in vs:
+            v.param_set("FOPID_KP", 120.0)  # values no design step would choose
+            v.param_set("SUP_ERR_MAX", 0.04)
+        before = [v.param_list() for v in vs]
+
+        def an_ift_iterate_is_on() -> bool:  # neither the value before nor the start 35
+            return any(v.param_get("FOPID_KP") not in (120.0, 35.0) for v in vs)
+
+        rc, err = interrupt_gcs_mid_run(
+            ["design", "--quick", "--no-report", "--out", str(tmp_path / "d"), *eps], lk,
+            ready=an_ift_iterate_is_on)
+        assert rc == 130, err[-2000:]
+        for v, was in zip(vs, before, strict=True):
+            after = v.param_list()
+            changed = {k: (was[k], after.get(k)) for k in was if after.get(k) != was[k]}
+            assert not changed, (v.sysid, changed)
+        # the experiment under way at the interrupt was aborted (it once ran to its end)
+        lasts = [v.fetch_record(max(e["id"] for e in v.log_entries())) for v in vs
+                 if v.log_entries()]
+        assert any(rec.meta["aborted"] is True for rec in lasts)
 
 
 def test_gcs_ift_restores_the_parameters_unless_asked_to_apply(fwsim, tmp_path):

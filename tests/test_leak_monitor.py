@@ -366,7 +366,7 @@ def test_fil_capture_command_then_leak_raises_alarm(link) -> None:
     assert any("LKM ALARM" in t for t in texts)
     v.leak_monitor("reset")
     texts = [t for _, _, t in link.statustexts(1)]
-    assert any("LKM alarm cleared by reset" in t for t in texts)
+    assert any("LKM alarm cleared: by reset" in t for t in texts)
     assert any("LKM reset" in t for t in texts)
 
 

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from contract_doc import missing_json_keys
 
 from firmware_sim.plant.config import config_array, load_plant_config
 from firmware_sim.plant.integrator import initial_state, leak_flow_lpm
@@ -332,7 +333,8 @@ def test_fil_gcs_leak_study_quick_json(fwsim, tmp_path, capsys) -> None:
                "--connect", fwsim.endpoint])
     assert rc == 0
     data = json.loads(capsys.readouterr().out)
-    # design.md keys
+    # the contract's keys (docs/contract.md), and their values
+    assert missing_json_keys(data, "leak-study") == []
     assert [lv["target_lpm"] for lv in data["levels"]] == [0.0, 1.94]
     for lv in data["levels"]:
         assert set(lv) >= {"leak_lpm", "runs", "rms_d", "delta"}
@@ -491,33 +493,26 @@ def test_detection_figure_names_every_line() -> None:
 
 
 @pytest.mark.fil
-def test_fil_ctrl_c_aborts_the_running_study_run_and_restores_params(fwsim_factory,
-                                                                     tmp_path) -> None:
-    import signal
-    import subprocess
-    import sys
-    import time
+def test_fil_ctrl_c_aborts_the_running_study_runs_and_restores_params(fwsim_factory,
+                                                                      tmp_path) -> None:
+    from interrupting import interrupt_gcs_mid_run
 
     from ground_station.link import connect
 
-    fw = fwsim_factory(sysid=8, clock="realtime")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "ground_station.cli", "leak-study", "--quick", "--out",
-         str(tmp_path / "report"), "--connect", fw.endpoint],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    with connect(connect=[fw.endpoint]) as lk:
-        v = lk.vehicle(8, timeout=15)
-        deadline = time.monotonic() + 30
-        for ack in v.messages(["COMMAND_ACK"], timeout=30):  # the calibration run is going
-            if ack.command == 31010 and ack.result == 5 and ack.progress >= 2:
-                break
-            assert time.monotonic() < deadline, "the study's first run never started"
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
-        assert proc.returncode == 130, err
-        (entry,) = v.log_entries()
-        rec = v.fetch_record(entry["id"])
-        assert rec.meta["aborted"] is True  # it once leaked on to its end
-        assert rec.meta["leak_ki"] > 0
-        assert v.param_get("SIM_LEAK_KI") == 0.0 and v.param_get("SIM_KEXT") == 80e3
+    fws = [fwsim_factory(sysid=s, clock="realtime") for s in (8, 9)]
+    eps = [a for fw in fws for a in ("--connect", fw.endpoint)]
+    with connect(connect=[fw.endpoint for fw in fws]) as lk:
+        lk.wait_vehicles(2, timeout=20.0)
+        vs = [lk.vehicle(s) for s in (8, 9)]
+        rc, err = interrupt_gcs_mid_run(
+            ["leak-study", "--quick", "--out", str(tmp_path / "report"), *eps], lk, need=1)
+        assert rc == 130, err
+        ran = [v for v in vs if v.log_entries()]
+        assert ran
+        for v in ran:
+            rec = v.fetch_record(v.log_entries()[-1]["id"])
+            assert rec.meta["aborted"] is True  # it once leaked on to its end
+        assert any(v.fetch_record(e["id"]).meta["leak_ki"] > 0
+                   for v in ran for e in v.log_entries())
+        for v in vs:
+            assert v.param_get("SIM_LEAK_KI") == 0.0 and v.param_get("SIM_KEXT") == 80e3

@@ -28,7 +28,8 @@ from ground_station import telemetry as monitor
 from ground_station.controller_params import GAIN_PARAMS
 from ground_station.telemetry import MonitorModel, render_text, sparkline
 from ground_station.telemetry.live import emit_json
-from shared import wire
+from shared import events, wire
+from shared.events import Kind
 
 M = wire.mavlink
 
@@ -277,7 +278,8 @@ def _busy_model() -> MonitorModel:
             M.MAVLink_named_value_float_message(1, b"LEAK_DEL", 3.0 * sysid),
         )
         if sysid == 2:
-            msgs += fw.msgs(M.MAVLink_statustext_message(4, b"leak alarm raised", 0, 0))
+            msgs += fw.msgs(M.MAVLink_statustext_message(
+                4, events.text(Kind.LEAK_ALARM, detail="leakage suspected").encode(), 0, 0))
         feed(model, msgs)
     return model
 
@@ -308,7 +310,7 @@ def test_screen_shows_every_firmware_its_values_and_events():
         spark_y = row[3]
         assert spark_y[0] == "▁" and spark_y[-1] == "█" and len(spark_y) == 48
         assert list(spark_y) == sorted(spark_y)
-    assert "leak alarm raised" in text and "sys 2" in text and "events (1)" in text
+    assert "LKM ALARM leakage suspected" in text and "sys 2" in text and "events (1)" in text
 
 
 def test_screen_fits_80_columns():
@@ -328,7 +330,7 @@ def test_json_line_is_valid_and_carries_new_events_once():
     first, second = (json.loads(line) for line in out.getvalue().splitlines())
     assert [v["sysid"] for v in first["vehicles"]] == [1, 2]
     assert first["vehicles"][1]["alarm"] is True
-    assert [e["text"] for e in first["events"]] == ["leak alarm raised"]
+    assert [e["text"] for e in first["events"]] == ["LKM ALARM leakage suspected"]
     assert second["events"] == []
     assert first["vehicles"][0]["y"] == pytest.approx(0.01 * (1 - np.exp(-139 / 30.0)), rel=1e-6)
 

@@ -3,7 +3,7 @@
 Independent references: thesis eqs. 3.1-3.9 written out here with plain square
 roots (valid away from the laminar region), closed-form steady states, the
 hydraulic natural frequency sqrt(2 beta A^2 / (m (V0 + Vpipe))) and the flow
-figures of plant-params.md.
+figures of the reference table in docs/plant.md.
 """
 
 from __future__ import annotations
@@ -99,7 +99,8 @@ def test_laminar_root_is_odd_smooth_and_sqrt_beyond_the_region():
 
 
 def test_rated_flow_and_leak_figures_of_plant_params():
-    # plant-params.md: Kv w k_v = 1.2e-8 gives 13.5 L/min at 10 V with 70 bar over the valve
+    # docs/plant.md reference values: Kv w k_v = 1.2e-8 gives 13.5 L/min at 10 V with 70 bar
+    # over the valve
     # (35 bar per metering edge), and K_i 1e-7 leaks 13.4 L/min at a 5 MPa drop.
     assert CFG.kv * CFG.w * CFG.valve_gain == pytest.approx(1.2e-8, rel=1e-3)
     x = initial_state(CFG)
@@ -163,7 +164,7 @@ def test_spring_force_only_beyond_the_gap():
 
 def test_hydraulic_natural_frequency():
     # valve shut, no spring, negligible friction: the oil columns are a spring
-    # 2 beta A^2 / (V0 + Vpipe); plant-params.md says ~435 rad/s.
+    # 2 beta A^2 / (V0 + Vpipe); the reference table (docs/plant.md) says ~435 rad/s.
     cfg = load_plant_config(spring_k=0.0, f_coulomb=1e-6, f_breakaway=1e-6, viscous=0.0)
     p = config_array(cfg)
     x = initial_state(cfg)

@@ -78,7 +78,7 @@ def test_leak_flow_grows_about_linearly_with_ki():
 
 @pytest.mark.parametrize("spring_k", [80e3, 160e3])
 def test_linearised_qft_loop_margins_match_plant_params(spring_k):
-    # plant-params.md: ~38 rad/s crossover, 58 deg phase margin, 11.6 dB gain margin.
+    # docs/plant.md reference values: ~38 rad/s crossover, 58 deg phase margin, 11.6 dB gain margin.
     # Linearised at 5 mm against the spring with the friction reduced to viscous
     # (a stuck LuGre bristle linearises to a 1e8 N/m spring: no linear model has that).
     cfg = load_plant_config(

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from contract_doc import missing_json_keys
 from scipy import signal
 
 from ground_station.errors import GcsError
@@ -300,6 +301,7 @@ def test_fil_gcs_embedded_robustness_quick_json(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     data = json.loads(proc.stdout)  # one strict JSON document on stdout
+    assert missing_json_keys(data, "robustness") == []
     runs = data["runs"]
     assert len(runs) == len(QUICK_CASES) * len(CONTROLLERS)
     assert {r["controller"] for r in runs} == set(CONTROLLERS)
@@ -423,7 +425,7 @@ def test_fil_a_firmware_that_dies_is_dropped_and_its_runs_go_to_the_other(fwsim_
     def on_progress(spec: RunSpec, fraction: float) -> None:
         # SIGKILL firmware 2 in the middle of its first run (callbacks run in the
         # worker thread of their firmware): that run must be made by firmware 1.
-        if threading.current_thread().name == "robustness-2" and not killed:
+        if threading.current_thread().name == "fleet-sysid 2" and not killed:
             killed.append(spec.index)
             h2.kill()
 
@@ -481,38 +483,29 @@ def test_cli_default_report_folder_is_the_readmes(capsys):
 
 
 @pytest.mark.fil
-def test_fil_ctrl_c_aborts_the_running_run_and_restores_params(fwsim_factory, tmp_path):
-    import signal
-    import subprocess
-    import sys
-    import time
+def test_fil_ctrl_c_aborts_the_runs_on_every_firmware_and_restores_params(fwsim_factory,
+                                                                          tmp_path):
+    from interrupting import interrupt_gcs_mid_run
 
     from ground_station.link import connect
 
-    fw = fwsim_factory(sysid=7, clock="realtime")
-    with connect(connect=[fw.endpoint]) as lk:
-        v = lk.vehicle(7, timeout=15)
-        # values the first quick run (spring_80, FOPID, thesis gains) changes
-        v.param_set("SIM_KEXT", 45e3)
-        v.param_set("FOPID_KP", 100.0)
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "ground_station.cli", "robustness", "--quick", "--out",
-             str(tmp_path / "report"), "--connect", fw.endpoint],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-        deadline = time.monotonic() + 30
-        for ack in v.messages(["COMMAND_ACK"], timeout=30):  # the first run is going
-            if ack.command == 31010 and ack.result == 5 and ack.progress >= 2:
-                break
-            assert time.monotonic() < deadline, "the study's first run never started"
-        assert v.param_get("SIM_KEXT") == 80e3
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
-        assert proc.returncode == 130, err
-        (entry,) = v.log_entries()  # aborted, and no run started after it
-        assert v.fetch_record(entry["id"]).meta["aborted"] is True  # it once ran to its end
-        assert v.param_get("SIM_KEXT") == 45e3
-        assert v.param_get("FOPID_KP") == pytest.approx(100.0)
+    fws = [fwsim_factory(sysid=s, clock="realtime") for s in (6, 7)]
+    eps = [a for fw in fws for a in ("--connect", fw.endpoint)]
+    with connect(connect=[fw.endpoint for fw in fws]) as lk:
+        lk.wait_vehicles(2, timeout=20.0)
+        vs = [lk.vehicle(s) for s in (6, 7)]
+        for v in vs:  # values the quick runs (spring_80 first, thesis gains) change
+            v.param_set("SIM_KEXT", 45e3)
+            v.param_set("FOPID_KP", 100.0)
+        rc, err = interrupt_gcs_mid_run(
+            ["robustness", "--quick", "--out", str(tmp_path / "report"), *eps], lk, need=2)
+        assert rc == 130, err
+        for v in vs:
+            entries = v.log_entries()
+            # the run going on was aborted (it once ran to its end), none started after it
+            assert v.fetch_record(entries[-1]["id"]).meta["aborted"] is True
+            assert v.param_get("SIM_KEXT") == 45e3
+            assert v.param_get("FOPID_KP") == pytest.approx(100.0)
 
 
 def _stick_slip(case: Case, high_counts: int) -> dict[str, np.ndarray]:

@@ -6,7 +6,7 @@ scheduler calls :meth:`Node.service` (parse and answer everything queued, run
 the slow tasks: heartbeat, SYS_STATUS, failsafe) and, while an experiment runs,
 :meth:`Node.after_advance` (progress, telemetry, monitor events, completion).
 
-Protocols (design.md; docs/link.md describes them in full):
+Protocols (docs/contract.md; docs/link.md describes them in full):
 
 * HEARTBEAT 1 Hz (wall clock), AUTOPILOT_VERSION on request.
 * Parameters: PARAM_REQUEST_LIST / _READ (name or index) / PARAM_SET ->

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 
 from shared import wire
+from shared.events import Kind
 from shared.transport import Transport
 from shared.wire import mavlink
 
@@ -60,8 +61,7 @@ class CommandProtocol:
         self._ack(command, result, via, progress, param2, target)
 
     def _deny(self, command: int, reason: str, via, target, result=None, param2: int = 0) -> None:
-        name = _COMMAND_NAMES.get(command, str(command))
-        self.statustext(f"{name} denied: {reason}", mavlink.MAV_SEVERITY_WARNING, via)
+        self.event(Kind.COMMAND_DENIED, wire.command_name(command), reason, to=via)
         self._final_ack(command, mavlink.MAV_RESULT_DENIED if result is None else result, via,
                         target, param2)
 
@@ -137,13 +137,4 @@ COMMAND_METHODS: dict[int, str] = {
     mavlink.MAV_CMD_REQUEST_MESSAGE: "_cmd_request_message",
     mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: "_cmd_capabilities",
     mavlink.MAV_CMD_PREFLIGHT_STORAGE: "_cmd_storage",
-}
-_COMMAND_NAMES = {
-    wire.CMD_RUN_EXPERIMENT: "RUN_EXPERIMENT",
-    wire.CMD_ABORT_EXPERIMENT: "ABORT_EXPERIMENT",
-    wire.CMD_LEAK_MONITOR: "LEAK_MONITOR",
-    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: "SET_MESSAGE_INTERVAL",
-    mavlink.MAV_CMD_REQUEST_MESSAGE: "REQUEST_MESSAGE",
-    mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: "REQUEST_AUTOPILOT_CAPABILITIES",
-    mavlink.MAV_CMD_PREFLIGHT_STORAGE: "PREFLIGHT_STORAGE",
 }

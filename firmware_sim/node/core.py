@@ -20,7 +20,8 @@ from firmware_sim.node.params_server import ParamProtocol
 from firmware_sim.node.tasks import Task, TaskTable
 from firmware_sim.params import ParamStore
 from firmware_sim.storage import StateDir
-from shared import wire
+from shared import events, wire
+from shared.events import Kind
 from shared.signing import (
     SIG_OK,
     SignatureChecker,
@@ -178,16 +179,15 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
                    to: Transport | None = None) -> None:
         """STATUSTEXT (split into 50-byte chunks with an id when longer)."""
         self.counters["statustext"] += 1
-        raw = text.encode("utf-8", errors="replace")
-        if len(raw) <= 50:
-            self.send(self.mav.statustext_encode(severity, raw), to)
-            return
         text_id = (self.counters["statustext"] & 0xFFFF) or 1
-        chunks = [raw[i : i + 50] for i in range(0, len(raw), 50)]
-        if len(chunks[-1]) == 50:
-            chunks.append(b"")  # a chunk shorter than 50 bytes ends the text
-        for seq, chunk in enumerate(chunks):
-            self.send(self.mav.statustext_encode(severity, chunk, text_id, seq), to)
+        for chunk, chunk_id, seq in wire.split_statustext(text, text_id):
+            self.send(self.mav.statustext_encode(severity, chunk, chunk_id, seq), to)
+
+    def event(self, kind: Kind, subject: str | int = "", detail: str = "",
+              severity: int | None = None, to: Transport | None = None) -> None:
+        """Report an event (:mod:`shared.events`: its one format) as STATUSTEXT."""
+        self.statustext(events.text(kind, subject, detail),
+                        events.severity(kind) if severity is None else severity, to)
 
     # --- main entry points ---------------------------------------------------------
     def service(self, now: float | None = None) -> None:
@@ -309,8 +309,7 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
         self.last_gcs_heartbeat = now
         if self.failsafe:
             self.failsafe = False
-            self.statustext("FAILSAFE cleared: ground-station link back",
-                            mavlink.MAV_SEVERITY_NOTICE)
+            self.event(Kind.FAILSAFE_CLEARED, detail="ground-station link back")
 
     def _check_failsafe(self, now: float) -> None:
         tout = float(self.params["FS_GCS_TOUT"])
@@ -318,10 +317,7 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
             return
         if now - self.last_gcs_heartbeat > tout:
             self.failsafe = True
-            self.statustext(
-                f"FAILSAFE: no GCS heartbeat for {tout:g} s, valve hold",
-                mavlink.MAV_SEVERITY_CRITICAL,
-            )
+            self.event(Kind.FAILSAFE, detail=f"no GCS heartbeat for {tout:g} s, valve hold")
             if self.run is not None:
                 self.run.abort_request = "failsafe: ground-station heartbeat lost"
             if self.pending is not None:

@@ -9,9 +9,12 @@ from typing import Any
 
 from firmware_sim.node.run_setup import run_args, setup_from_params
 from shared import wire
+from shared.events import Kind
 from shared.records import Record, encode_record
 from shared.transport import Transport
 from shared.wire import mavlink
+
+_RUN = wire.command_name(wire.CMD_RUN_EXPERIMENT)
 
 
 @dataclass
@@ -76,8 +79,7 @@ class ExperimentControl:
             return
         if pr.abort is not None:
             self.pending = None
-            self.statustext(f"RUN_EXPERIMENT failed: {pr.abort} (before it started)",
-                            mavlink.MAV_SEVERITY_ERROR)
+            self.event(Kind.COMMAND_FAILED, _RUN, f"{pr.abort} (before it started)")
             if self.last_command is not None and self.last_command.key == pr.key:
                 self.last_command.ack = (mavlink.MAV_RESULT_FAILED, 0, pr.record_id)
             self._ack(pr.command, mavlink.MAV_RESULT_FAILED, pr.reply_to, 0, pr.record_id,
@@ -110,10 +112,9 @@ class ExperimentControl:
         self._ack(command, mavlink.MAV_RESULT_IN_PROGRESS, via, 0, record_id, target)
         self.run.last_progress_pct = 0
         self.run.last_progress_wall = time.monotonic()
-        self.statustext(
-            f"RUN_EXPERIMENT record {record_id}: {meta['profile_name']} "
-            f"{meta['amplitude']:g} m {meta['duration']:g} s esyn {meta['esyn_pct']:g}%"
-        )
+        self.event(Kind.RUN_STARTED, record_id,
+                   f"{meta['profile_name']} {meta['amplitude']:g} m {meta['duration']:g} s "
+                   f"esyn {meta['esyn_pct']:g}%")
 
     # --- experiments -------------------------------------------------------------
     def _experiment_setup(self, p: tuple) -> tuple[Any, dict]:
@@ -209,18 +210,18 @@ class ExperimentControl:
         try:
             self.state.save_record_bytes(run.record_id, data)
         except OSError as exc:
-            self.statustext(f"RUN_EXPERIMENT failed: record store write failed ({exc.strerror})",
-                            mavlink.MAV_SEVERITY_ERROR)
+            self.event(Kind.COMMAND_FAILED, _RUN,
+                       f"record store write failed ({exc.strerror})")
             self._final_run_ack(command, mavlink.MAV_RESULT_FAILED, run, target, 0)
             return
         self.counters["records"] += 1
         self._log_cache = (run.record_id, data)
         if aborted:
-            self.statustext(f"RUN_EXPERIMENT failed: {reason} (partial record {run.record_id})",
-                            mavlink.MAV_SEVERITY_ERROR)
+            self.event(Kind.COMMAND_FAILED, _RUN,
+                       f"{reason} (partial record {run.record_id})")
             self._final_run_ack(command, mavlink.MAV_RESULT_FAILED, run, target, run.record_id)
         else:
-            self.statustext(f"RUN_EXPERIMENT done: record {run.record_id}")
+            self.event(Kind.RUN_DONE, run.record_id)
             self._final_run_ack(command, mavlink.MAV_RESULT_ACCEPTED, run, target, run.record_id)
 
     def _final_run_ack(self, command, result, run, target, rid) -> None:

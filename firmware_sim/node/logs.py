@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from shared import wire
+from shared.events import Kind
 from shared.records import Record, decode_record
-from shared.wire import mavlink
 
 
 class LogProtocol:
@@ -41,8 +41,7 @@ class LogProtocol:
     def _on_log_request_data(self, msg, via, now) -> None:
         data = self._record_bytes(msg.id)
         if data is None:
-            self.statustext(f"LOG_REQUEST_DATA: no record {msg.id}",
-                            mavlink.MAV_SEVERITY_WARNING, via)
+            self.event(Kind.LOG_MISSING, msg.id, to=via)
             self.send(self.mav.log_data_encode(msg.id & 0xFFFF, msg.ofs, 0, b"\0" * 90), via)
             return
         start = min(msg.ofs, len(data))
@@ -63,7 +62,7 @@ class LogProtocol:
         self.state.erase_records()
         self._log_cache = None
         self.counters["records"] = 0
-        self.statustext("LOG_ERASE: all records erased", to=via)
+        self.event(Kind.LOG_ERASED, to=via)
 
     def _load_record(self, rid: int) -> Record:
         data = self._record_bytes(rid)

@@ -8,6 +8,7 @@ import numpy as np
 
 from firmware_sim.params import TABLE, ParamError, ParamStore
 from shared import wire
+from shared.events import Kind
 from shared.transport import Transport
 from shared.wire import mavlink
 
@@ -33,9 +34,7 @@ class ParamProtocol:
     def _on_param_request_read(self, msg, via, now) -> None:
         if msg.param_index >= 0:
             if msg.param_index >= len(TABLE):
-                self.statustext(
-                    f"PARAM_REQUEST_READ: index {msg.param_index} out of range "
-                    f"[0, {len(TABLE) - 1}]", mavlink.MAV_SEVERITY_WARNING, via)
+                self.event(Kind.PARAM_INDEX, msg.param_index, f"[0, {len(TABLE) - 1}]", to=via)
                 return
             self._send_param(msg.param_index, via)
             return
@@ -43,8 +42,7 @@ class ParamProtocol:
         try:
             index = self.params.index(name)
         except ParamError:
-            self.statustext(f"PARAM_REQUEST_READ: unknown parameter {name!r}",
-                            mavlink.MAV_SEVERITY_WARNING, via)
+            self.event(Kind.PARAM_UNKNOWN, name, to=via)
             return
         self._send_param(index, via)
 
@@ -53,8 +51,7 @@ class ParamProtocol:
         try:
             index = self.params.index(name)
         except ParamError:
-            self.statustext(f"PARAM_SET {name} rejected: unknown parameter",
-                            mavlink.MAV_SEVERITY_WARNING, via)
+            self.event(Kind.PARAM_REJECTED, name, "unknown parameter", to=via)
             return
         spec = TABLE[index]
         value = _incoming_param_value(msg.param_value, spec.mav_type)
@@ -65,12 +62,11 @@ class ParamProtocol:
                 self.state.save_params(self.params.as_dict())
         except ParamError as exc:
             reason = str(exc).removeprefix(f"{name}: ")
-            self.statustext(f"PARAM_SET {name} rejected: {reason}",
-                            mavlink.MAV_SEVERITY_WARNING, via)
+            self.event(Kind.PARAM_REJECTED, name, reason, to=via)
         except OSError as exc:
             self.params.set(name, old)
-            self.statustext(f"PARAM_SET {name} rejected: store write failed ({exc.strerror})",
-                            mavlink.MAV_SEVERITY_ERROR, via)
+            self.event(Kind.PARAM_REJECTED, name, f"store write failed ({exc.strerror})",
+                       mavlink.MAV_SEVERITY_ERROR, to=via)
         self._send_param(index, via)
 
     def _cmd_storage(self, command, p, via, target) -> None:
@@ -98,7 +94,7 @@ class ParamProtocol:
             self._deny(command, f"storage failed: {exc}", via, target,
                        mavlink.MAV_RESULT_FAILED)
             return
-        self.statustext(f"PREFLIGHT_STORAGE: {text}", to=via)
+        self.event(Kind.STORAGE, detail=text, to=via)
         self._final_ack(command, mavlink.MAV_RESULT_ACCEPTED, via, target)
 
 

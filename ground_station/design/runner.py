@@ -8,13 +8,13 @@ experiment (profile 5), the *spec* of its source experiment. Its :meth:`key`
 ``gcs design`` resumes without rerunning what finished: a finished experiment's
 columns and meta are stored as ``<key>.npz`` under the state folder.
 
-:class:`ExperimentRunner` owns the vehicles (one :class:`Lane` each, one thread per
-vehicle). A lane uploads what differs from what it last set (gains take effect at
-the next experiment start), runs the experiment, downloads the record and stores
-it. A special experiment needs its source record *on the same firmware*: the lane
-keeps ``spec key -> record id`` for what it ran, and when the source is not there
-(e.g. it came from a checkpoint of an earlier session) it reruns it first, which
-reproduces it bit for bit (lockstep, same seed).
+:class:`ExperimentRunner` owns the vehicles: one :class:`Lane` each, the work spread by
+the one fleet runner (:mod:`ground_station.fleet`). A lane uploads what differs from
+what it last set (gains take effect at the next experiment start), runs the experiment,
+downloads the record and stores it. A special experiment needs its source record *on the
+same firmware*: the lane keeps ``spec key -> record id`` for what it ran, and when the
+source is not there (e.g. it came from a checkpoint of an earlier session) it reruns it
+first, which reproduces it bit for bit (lockstep, same seed).
 
 Timings (experiment, download, upload seconds) are summed for the benchmark.
 """
@@ -25,12 +25,9 @@ import hashlib
 import json
 import math
 import os
-import queue
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -39,6 +36,7 @@ import numpy as np
 
 from ground_station.controller_params import GAIN_PARAMS, gain_params, prefilter_params
 from ground_station.errors import GcsError, RejectedError
+from ground_station.fleet import Fleet, FleetLane
 
 __all__ = [
     "ExperimentSpec",
@@ -245,62 +243,29 @@ def _jsonable(obj: Any) -> Any:
     return str(obj)
 
 
-class Lane:
-    """One firmware (a ``ground_station.link.Vehicle``) and what was set on it.
+class Lane(FleetLane):
+    """One firmware (a ``ground_station.link.Vehicle``): its experiments, checkpointed.
 
     Parameters
     ----------
     vehicle : Vehicle
-        Needs ``param_set(name, value)``, ``run_experiment(profile, amplitude,
-        duration, esyn_pct=, seed=, source_record=, leak_ki=, progress=)`` and
-        ``fetch_record(id)`` (ground_station.link).
+        Needs ``param_get``, ``param_set``, ``abort``, ``run_experiment(profile,
+        amplitude, duration, esyn_pct=, seed=, source_record=, leak_ki=, progress=)``
+        and ``fetch_record(id)`` (ground_station.link).
     store : _Store
     timings : Timings
     """
 
     def __init__(self, vehicle: Any, store: _Store, timings: Timings) -> None:
-        self.vehicle = vehicle
+        super().__init__(vehicle)
         self.store = store
         self.timings = timings
-        self._set: dict[str, float] = {}
-        #: each parameter's value before this lane first set it (what restore() puts back)
-        self.saved: dict[str, float] = {}
         self._records: dict[str, int] = {}
-        self.name = f"sysid {getattr(vehicle, 'sysid', '?')}"
 
     def _upload(self, values: dict[str, float]) -> None:
         t0 = time.perf_counter()
-        for name, value in values.items():
-            if self._set.get(name) == value:
-                continue
-            if name not in self.saved:
-                self.saved[name] = self.vehicle.param_get(name)
-            self.vehicle.param_set(name, value)
-            self._set[name] = value
+        self.set_params(values)
         self.timings.add(uploads_s=time.perf_counter() - t0)
-
-    def restore(self, keep: Iterable[str] = ()) -> None:
-        """Put back every parameter this lane changed, except those named in ``keep``.
-
-        Parameters
-        ----------
-        keep : iterable of str
-            Names to leave as they are (the final design's FTC + prefilter upload).
-        """
-        keep = set(keep)
-        for name, value in list(self.saved.items()):
-            if name in keep:
-                continue
-            self.vehicle.param_set(name, value)
-            del self.saved[name]
-            self._set.pop(name, None)  # the next experiment uploads it again
-
-    def abort(self) -> None:
-        """Stop the experiment running on this firmware, if any (ABORT_EXPERIMENT)."""
-        try:
-            self.vehicle.abort()
-        except GcsError:
-            pass  # nothing was running there (DENIED), or the link is already gone
 
     def _run_on_vehicle(
         self, spec: ExperimentSpec, progress: Callable[[float], None] | None
@@ -353,7 +318,8 @@ class Lane:
 
 
 class ExperimentRunner:
-    """Runs experiments on one or several vehicles, one thread per vehicle.
+    """Runs experiments on one or several vehicles: a :class:`~ground_station.fleet.Fleet`
+    of :class:`Lane` objects sharing one checkpoint store and one set of timings.
 
     Parameters
     ----------
@@ -361,6 +327,8 @@ class ExperimentRunner:
         The firmware to use (``Link.vehicle(sysid)`` for each).
     state_dir : path or None
         Checkpoint folder (``<out>/state/experiments``); None disables checkpoints.
+    lanes : sequence of lane, optional
+        Extra lanes (e.g. :class:`InProcessLane` for the maths tests).
     """
 
     def __init__(self, vehicles: Sequence[Any], state_dir: str | os.PathLike | None = None,
@@ -369,35 +337,29 @@ class ExperimentRunner:
             raise GcsError("no firmware to run experiments on (expected at least one vehicle)")
         self.timings = Timings()
         self.store = _Store(state_dir)
-        self.lanes = [Lane(v, self.store, self.timings) for v in vehicles]
+        all_lanes = [Lane(v, self.store, self.timings) for v in vehicles]
         for lane in lanes or ():
             lane.timings = self.timings  # one set of sums for the benchmark
-            self.lanes.append(lane)
-        self._free: queue.Queue[Lane] = queue.Queue()
-        for lane in self.lanes:
-            self._free.put(lane)
+            all_lanes.append(lane)
+        self.fleet = Fleet(all_lanes)
+
+    @property
+    def lanes(self) -> list[Any]:
+        """Every lane (one per firmware)."""
+        return self.fleet.lanes
 
     @property
     def parallel(self) -> int:
         """How many experiments can run at once."""
-        return len(self.lanes)
+        return self.fleet.parallel
 
-    @contextmanager
     def lease(self):
         """Borrow one lane (blocking until one is free) for a sequence of experiments."""
-        lane = self._free.get()
-        try:
-            yield lane
-        finally:
-            self._free.put(lane)
-
-    def _vehicle_lanes(self) -> list[Lane]:
-        return [lane for lane in self.lanes if isinstance(lane, Lane)]
+        return self.fleet.lease()
 
     def abort(self) -> None:
         """Stop the experiments running on every firmware (Ctrl-C, a failed batch)."""
-        for lane in self._vehicle_lanes():
-            lane.abort()
+        self.fleet.abort()
 
     def restore(self, keep: Iterable[str] = ()) -> None:
         """Put back every parameter the experiments changed on every firmware.
@@ -407,27 +369,12 @@ class ExperimentRunner:
         keep : iterable of str
             Names to leave as they are.
         """
-        for lane in self._vehicle_lanes():
-            lane.restore(keep)
+        self.fleet.restore(keep)
 
-    @contextmanager
     def restoring(self):
-        """Undo the experiments' parameter changes if the body does not complete.
-
-        On Ctrl-C the running experiments are aborted first (they would run on to
-        their end), then on any error every parameter an experiment set is put back
-        to its value before the run; a restore failure does not hide the original
-        error. A body that completes decides itself what stays (:meth:`restore`).
-        """
-        try:
-            yield self
-        except BaseException:
-            self.abort()
-            try:
-                self.restore()
-            except GcsError:
-                pass  # the link is gone: the original error is the one to show
-            raise
+        """Undo the experiments' parameter changes if the body does not complete
+        (:meth:`ground_station.fleet.Fleet.restoring`)."""
+        return self.fleet.restoring()
 
     def run(self, spec: ExperimentSpec, progress=None) -> ExperimentResult:
         """Run one experiment on whichever lane is free."""
@@ -444,45 +391,16 @@ class ExperimentRunner:
         A refused or aborted experiment gives its :class:`ExperimentAborted` in its
         slot instead of a result (the others still run); any other error propagates.
         """
-        specs = list(specs)
-        return self.map(lambda lane, s: lane.run(s), specs, on_done)
+        return self.map(lambda lane, s: lane.run(s), list(specs), on_done)
 
     def map(self, fn, items: Sequence[Any], on_done=None) -> list[Any]:
-        """Apply ``fn(lane, item)`` to every item, one worker per lane, results in order.
+        """Apply ``fn(lane, item)`` to every item over the lanes, results in order.
 
-        :class:`ExperimentAborted` is returned in the item's slot; other errors propagate.
+        :class:`ExperimentAborted` is returned in the item's slot; a firmware that
+        stops answering is dropped and its item rerun on another; other errors
+        propagate (:meth:`ground_station.fleet.Fleet.map`).
         """
-        items = list(items)
-        results: list[Any] = [None] * len(items)
-
-        def work(i: int) -> None:
-            with self.lease() as lane:
-                try:
-                    results[i] = fn(lane, items[i])
-                except ExperimentAborted as exc:
-                    results[i] = exc
-            if on_done is not None:
-                on_done(i, results[i])
-
-        if self.parallel == 1:
-            for i in range(len(items)):
-                work(i)
-            return results
-        pool = ThreadPoolExecutor(max_workers=self.parallel)
-        futures = [pool.submit(work, i) for i in range(len(items))]
-        try:
-            for f in futures:
-                f.result()
-        except BaseException:
-            # Ctrl-C or a failed item: start nothing more, and stop what is running so
-            # the workers return now instead of running their experiments to the end
-            for f in futures:
-                f.cancel()
-            self.abort()
-            raise
-        finally:
-            pool.shutdown(wait=True)
-        return results
+        return self.fleet.map(fn, items, expected=(ExperimentAborted,), on_done=on_done)
 
 
 class InProcessLane:
@@ -506,6 +424,16 @@ class InProcessLane:
         self.timings = Timings()
         self.name = "in-process"
         self._done: dict[str, ExperimentResult] = {}
+
+    def set_params(self, values: dict[str, float]) -> None:
+        """Nothing to upload: each run builds its setup from its spec."""
+
+    def restore(self, keep: Iterable[str] = ()) -> list[str]:
+        """Nothing was set on a firmware; nothing to put back."""
+        return []
+
+    def abort(self) -> None:
+        """Runs are in this thread and end by themselves."""
 
     def run(self, spec: ExperimentSpec, progress=None) -> ExperimentResult:
         """Simulate ``spec``; raises :class:`ExperimentAborted` when the supervisor aborts."""

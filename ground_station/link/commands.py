@@ -7,21 +7,14 @@ import time
 from collections.abc import Callable
 
 from ground_station.errors import GcsError, LinkError, RejectedError
-from shared import wire
+from shared import events, wire
+from shared.events import Kind
 from shared.signing import is_refusal
 from shared.wire import mavlink
 
 _ACK_TIMEOUT = 1.0  # s before a command is resent (with confirmation + 1)
 _IDLE_TIMEOUT = 10.0  # s without any progress from the firmware during a long operation
 
-_RESULT_NAMES = {
-    mavlink.MAV_RESULT_ACCEPTED: "ACCEPTED",
-    mavlink.MAV_RESULT_TEMPORARILY_REJECTED: "TEMPORARILY_REJECTED",
-    mavlink.MAV_RESULT_DENIED: "DENIED",
-    mavlink.MAV_RESULT_UNSUPPORTED: "UNSUPPORTED",
-    mavlink.MAV_RESULT_FAILED: "FAILED",
-    mavlink.MAV_RESULT_IN_PROGRESS: "IN_PROGRESS",
-}
 
 
 class CommandFailed(RejectedError):
@@ -73,7 +66,8 @@ class CommandClient:
                     and m.target_component in (0, self.link.compid))
 
         # errors name the command (RUN_EXPERIMENT), not its bare id (31010)
-        what = f"{_COMMAND_LABELS.get(command) or 'command'} ({command})"
+        label = wire.command_name(command)
+        what = f"{label} ({command})"
         lock = self.link._command_lock(self.sysid, command)
         if not lock.acquire(timeout=timeout if timeout is not None else -1):
             raise LinkError(f"{what} on firmware {self.sysid}: another call of "
@@ -127,30 +121,32 @@ class CommandClient:
                     continue
                 if ack.result == mavlink.MAV_RESULT_ACCEPTED:
                     return ack
-                label = str(_COMMAND_LABELS.get(command, ""))
-                verb = "failed" if ack.result == mavlink.MAV_RESULT_FAILED else "denied"
-                reason = self._reason(since, f"{label} {verb}" if label else "")
-                result = _RESULT_NAMES.get(ack.result, ack.result)
-                if reason and label and reason.startswith(label):
+                kind = (Kind.COMMAND_FAILED if ack.result == mavlink.MAV_RESULT_FAILED
+                        else Kind.COMMAND_DENIED)
+                reason, about_it = self._reason(since, kind, label)
+                result = wire.result_name(ack.result)
+                if about_it:
                     text = f"firmware {self.sysid}: {reason} ({result})"
                 else:
-                    text = (f"firmware {self.sysid}: {label or command} {result}"
+                    text = (f"firmware {self.sysid}: {label} {result}"
                             + (f": {reason}" if reason else ""))
                 raise CommandFailed(text, ack.result, ack.result_param2)
         finally:
             self.link.unexpect(w)
             lock.release()
 
-    def _reason(self, since: float, label: str = "") -> str | None:
+    def _reason(self, since: float, kind: Kind, command: str) -> tuple[str | None, bool]:
+        """Why a command was refused: the firmware's event about it (True), or else its
+        latest warning since ``since`` (False)."""
         texts = self.link.statustexts(self.sysid, since)
-        if label:
-            for _, _, text in reversed(texts):
-                if text.startswith(label):
-                    return text
+        for _, _, text in reversed(texts):
+            ev = events.parse(text)
+            if ev is not None and ev.kind is kind and ev.subject == command:
+                return text, True
         for _, sev, text in reversed(texts):
             if sev <= mavlink.MAV_SEVERITY_WARNING:
-                return text
-        return texts[-1][2] if texts else None
+                return text, False
+        return (texts[-1][2] if texts else None), False
 
     def run_experiment(
         self,
@@ -224,14 +220,6 @@ class CommandClient:
             self.link.unexpect(w)
 
 
-_COMMAND_LABELS = {
-    wire.CMD_RUN_EXPERIMENT: "RUN_EXPERIMENT",
-    wire.CMD_ABORT_EXPERIMENT: "ABORT_EXPERIMENT",
-    wire.CMD_LEAK_MONITOR: "LEAK_MONITOR",
-    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: "SET_MESSAGE_INTERVAL",
-    mavlink.MAV_CMD_REQUEST_MESSAGE: "REQUEST_MESSAGE",
-    mavlink.MAV_CMD_PREFLIGHT_STORAGE: "PREFLIGHT_STORAGE",
-}
 
 
 def _profile_id(profile: int | str) -> int:

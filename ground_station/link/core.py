@@ -87,7 +87,7 @@ class Link:
         self._statustext: dict[int, collections.deque] = collections.defaultdict(
             lambda: collections.deque(maxlen=200)
         )
-        self._text_parts: dict[tuple[int, int], list[bytes]] = {}
+        self._texts = wire.StatusTextJoiner()
         self.counters = collections.Counter()
         self._closed = threading.Event()
         self.heartbeat_enabled = heartbeat
@@ -124,7 +124,7 @@ class Link:
             return
         self._last_seen[src] = time.monotonic()
         if mtype == "STATUSTEXT":
-            text = self._assemble_text(src, msg)
+            text = self._texts.add(src, msg)
             if text is None:
                 return
             msg._text = text
@@ -145,17 +145,6 @@ class Link:
                 except Exception:
                     self.counters["subscriber_errors"] += 1
 
-    def _assemble_text(self, src: int, msg) -> str | None:
-        raw = msg.text if isinstance(msg.text, bytes) else str(msg.text).encode()
-        if not getattr(msg, "id", 0):
-            return raw.decode("utf-8", errors="replace")
-        key = (src, msg.id)
-        parts = self._text_parts.setdefault(key, [])
-        parts.append(raw)
-        if len(raw) < 50:
-            del self._text_parts[key]
-            return b"".join(parts).decode("utf-8", errors="replace")
-        return None
 
     def send(self, msg, sysid: int | None = None) -> None:
         """Pack and send one message (to firmware ``sysid``, or every known one)."""

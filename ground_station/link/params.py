@@ -9,7 +9,8 @@ import time
 from collections.abc import Callable
 
 from ground_station.errors import GcsError, LinkError, RejectedError
-from shared import wire
+from shared import events, wire
+from shared.events import Kind
 from shared.signing import is_refusal
 from shared.wire import mavlink
 
@@ -36,8 +37,7 @@ class ParamClient:
             if m.get_type() == "PARAM_VALUE":
                 return wire.text_field(m.param_id) == name
             return m.get_type() == "STATUSTEXT" and (
-                f"{what} {name} rejected" in m._text or f"parameter {name!r}" in m._text
-                or is_refusal(m._text, what)
+                _about(events.parse(m._text), name) or is_refusal(m._text, what)
             )
 
         w = self.link.expect(pred)
@@ -188,3 +188,9 @@ class ParamClient:
 def _check_name(name: str) -> None:
     if not isinstance(name, str) or not name or len(name) > 16:
         raise GcsError(f"parameter name must be 1..16 characters, got {name!r}")
+
+
+def _about(event: events.Event | None, name: str) -> bool:
+    """True if the firmware's event refuses a request about parameter ``name``."""
+    return (event is not None and event.subject == name
+            and event.kind in (Kind.PARAM_REJECTED, Kind.PARAM_UNKNOWN))

@@ -9,7 +9,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ground_station.controller_params import GAIN_PARAMS
-from shared import wire
+from shared import events, wire
+from shared.events import Kind
 
 __all__ = [
     "CTL_MODES",
@@ -24,21 +25,11 @@ __all__ = [
 
 
 #: controller modes (CTL_MODE)
-CTL_MODES = {0: "FOPID", 1: "QFT", 2: "PID", 3: "open loop"}
+CTL_MODES = wire.CONTROLLER_MODES
 
 
 #: firmware state from HEARTBEAT system_status (MAV_STATE)
-MAV_STATES = {
-    0: "uninit",
-    1: "boot",
-    2: "calibrating",
-    3: "standby",
-    4: "active",
-    5: "critical",
-    6: "emergency",
-    7: "poweroff",
-    8: "terminating",
-}
+MAV_STATES = {v: wire.enum_name("MAV_STATE", v).lower() for v in range(9)}
 
 
 #: STATUSTEXT severities (MAV_SEVERITY)
@@ -58,15 +49,6 @@ SEVERITIES = {
 TRACES = wire.SAMPLE_CHANNELS
 
 
-_ACK_RESULTS = {
-    0: "accepted",
-    1: "temporarily rejected",
-    2: "denied",
-    3: "unsupported",
-    4: "failed",
-    5: "in progress",
-    6: "cancelled",
-}
 
 
 @dataclass
@@ -272,7 +254,7 @@ class MonitorModel:
         self.now = math.nan
         self.sysids = None if sysids is None else set(sysids)
         self._pending: dict[tuple[int, str], float] = {}
-        self._text_parts: dict[tuple[int, int], list[bytes]] = {}
+        self._texts = wire.StatusTextJoiner()
 
     def vehicle(self, sysid: int) -> VehicleView:
         """The view of firmware ``sysid`` (created on first use)."""
@@ -368,7 +350,7 @@ class MonitorModel:
             v.exp_progress = 100.0
             v.exp_record = int(msg.result_param2)
         else:
-            v.exp_state = _ACK_RESULTS.get(result, f"result {result}")
+            v.exp_state = wire.result_name(result).lower().replace("_", " ")
 
     def _on_debug_float_array(self, v: VehicleView, msg: Any, t: float) -> None:
         decoded = wire.unpack_samples(msg)
@@ -400,31 +382,18 @@ class MonitorModel:
             v.leak_del = value
 
     def _on_statustext(self, v: VehicleView, msg: Any, t: float) -> None:
-        text = self._assemble(v.sysid, msg)
+        text = self._texts.add(v.sysid, msg)
         if text is None:
             return
-        lower = text.lower()
-        # The on-board monitor's events read "LKM ALARM leakage suspected: ..." and
-        # "LKM alarm cleared: ..." (firmware_sim.leak_monitor.LeakMonitor).
-        if "alarm" in lower and ("lkm" in lower or "leak" in lower):
-            v.alarm = "clear" not in lower
-        if "failsafe" in lower:
-            v.failsafe = not any(w in lower for w in ("clear", "exit", "left", "off", "end"))
+        # the alarm and the failsafe follow the firmware's events (shared.events kinds)
+        ev = events.parse(text)
+        kind = ev.kind if ev is not None else None
+        if kind in (Kind.LEAK_ALARM, Kind.LEAK_CLEARED):
+            v.alarm = kind is Kind.LEAK_ALARM
+        elif kind in (Kind.FAILSAFE, Kind.FAILSAFE_CLEARED):
+            v.failsafe = kind is Kind.FAILSAFE
         self.event(t, v.sysid, int(msg.severity), text)
 
-    def _assemble(self, sysid: int, msg: Any) -> str | None:
-        """Join a long STATUSTEXT sent in 50-byte chunks sharing an ``id`` (None until done)."""
-        raw = msg.text if isinstance(msg.text, bytes) else str(msg.text).encode()
-        raw = raw.rstrip(b"\x00")
-        if not getattr(msg, "id", 0):
-            return _text(raw)
-        key = (sysid, int(msg.id))
-        parts = self._text_parts.setdefault(key, [])
-        parts.append(raw)
-        if len(raw) < 50:
-            del self._text_parts[key]
-            return _text(b"".join(parts))
-        return None
 
     # --- output ----------------------------------------------------------------------
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ground_station.errors import GcsError
+from shared import wire
 
 __all__ = [
     "AREA_M2",
@@ -23,7 +24,7 @@ __all__ = [
 ]
 
 
-#: Annulus area of the rig (plant-params.md), used only for the first K_i guess;
+#: Annulus area of the rig (docs/plant.md reference values), used only for the first K_i guess;
 #: the calibration run measures the real flow.
 AREA_M2 = 6.334e-4
 
@@ -35,7 +36,8 @@ THESIS_LEVELS_LPM = (0.59, 1.25, 1.94)
 THESIS_DELTA_D4 = (-13.7, -15.9, -18.6)
 
 
-PROFILE_NAMES = {0: "step", 1: "alternating_step", 2: "random_step", 3: "sine", 4: "variable_step"}
+#: profile names, as the wire has them
+PROFILE_NAMES = wire.PROFILES
 
 
 N_DETAIL = 5  # d1..d5, as the thesis's wavedec(..., 'db8', 5)

@@ -34,7 +34,7 @@ def _finite_or_none(v: float | None) -> float | None:
 
 
 def study_json(res: StudyResult) -> dict[str, Any]:
-    """The ``gcs leak-study --json`` object (keys as design.md, plus extras)."""
+    """The ``gcs leak-study --json`` object (keys as docs/contract.md, plus extras)."""
 
     def level_obj(lv: LevelSummary) -> dict[str, Any]:
         return {

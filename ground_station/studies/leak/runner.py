@@ -5,7 +5,6 @@ Calibration, then the sensitivity and detection runs spread over the firmware.
 
 from __future__ import annotations
 
-import queue
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -13,7 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from ground_station.errors import GcsError
+from ground_station.errors import GcsError, LinkError
+from ground_station.fleet import Fleet, FleetLane
 from ground_station.studies.leak.analysis import (
     LevelSummary,
     RunFeatures,
@@ -94,31 +94,14 @@ def build_specs(cfg: StudyConfig, ki_per_level: Sequence[float]) -> list[RunSpec
     return specs
 
 
-class _VehicleRunner:
-    """Runs specs on one vehicle, setting only the parameters that differ."""
-
-    def __init__(self, vehicle: Any) -> None:
-        self.vehicle = vehicle
-        self.sysid = int(getattr(vehicle, "sysid", 0))
-        self._set: dict[str, float] = {}
-        self.saved: dict[str, float] = {}
-
-    def run(self, spec: RunSpec, cfg: StudyConfig, on_progress: Callable[[float], None]) -> Any:
-        for name, value in spec.params.items():
-            if self._set.get(name) != value:
-                if name not in self.saved:
-                    self.saved[name] = float(self.vehicle.param_get(name))
-                self.vehicle.param_set(name, value)
-                self._set[name] = value
-        rid = self.vehicle.run_experiment(
-            spec.profile, spec.amplitude, spec.duration, esyn_pct=0.0, seed=spec.seed,
-            leak_ki=spec.leak_ki, progress=on_progress,
-        )
-        return self.vehicle.fetch_record(rid)
-
-    def restore(self) -> None:
-        for name, value in self.saved.items():
-            self.vehicle.param_set(name, value)
+def _run_on(lane: FleetLane, spec: RunSpec, on_progress: Callable[[float], None]) -> Any:
+    """One run on ``lane``: its SIM_*/LKM_* settings (only what changed), then the record."""
+    lane.set_params(spec.params)
+    rid = lane.vehicle.run_experiment(
+        spec.profile, spec.amplitude, spec.duration, esyn_pct=0.0, seed=spec.seed,
+        leak_ki=spec.leak_ki, progress=on_progress,
+    )
+    return lane.vehicle.fetch_record(rid)
 
 
 def run_study(
@@ -133,7 +116,7 @@ def run_study(
     ----------
     vehicles
         :class:`ground_station.link.Vehicle` objects; with more than one the
-        runs are shared out (one worker thread per vehicle, a common queue).
+        runs are shared out by the fleet runner (:mod:`ground_station.fleet`).
         All must simulate the same actuator.
     cfg
         Study settings.
@@ -145,28 +128,28 @@ def run_study(
     Returns
     -------
     StudyResult
-        The SIM_* parameters touched are restored on every vehicle afterwards.
+        The SIM_* parameters touched are restored on every vehicle afterwards, also
+        after an error or Ctrl-C (which first aborts the runs going on).
     """
     if not vehicles:
         raise GcsError("leak-study needs at least one firmware; none is connected")
-    runners = [_VehicleRunner(v) for v in vehicles]
+    fleet = Fleet.of(vehicles)
     say = progress or (lambda text, frac: None)
-    try:
+    with fleet.restoring(always=True):
         # calibration: the largest level on the step, one run, measured flow -> K_i scale
         guesses = [ki_guess(q, cfg.amplitude, cfg.spring_k) for q in cfg.levels_lpm]
         cal_spec = RunSpec("calibration", 0, cfg.amplitude, max(cfg.duration, 2.0), cfg.seed0,
                            len(guesses) - 1, guesses[-1],
                            _spec_params(cfg, "sensitivity", 0.0), 0.0)
-        specs_guess = build_specs(cfg, guesses)
-        total = len(specs_guess) + 1
+        total = len(build_specs(cfg, guesses)) + 1
         say("calibrating leakage flow", 0.0)
-        try:
-            cal_rec = runners[0].run(cal_spec, cfg, lambda f: say("calibrating leakage flow",
-                                                                    f / total))
-        except GcsError as exc:
-            raise GcsError(
-                f"{_describe(cfg, cal_spec)} on firmware {runners[0].sysid}: {exc}"
-            ) from exc
+        with fleet.lease() as lane:
+            try:
+                cal_rec = _run_on(lane, cal_spec,
+                                  lambda f: say("calibrating leakage flow", f / total))
+            except GcsError as exc:
+                raise GcsError(f"{_describe(cfg, cal_spec)} on firmware {lane.sysid}: {exc}") \
+                    from exc
         q_meas = measured_leak_lpm(cal_rec, 0.5)
         if not q_meas > 0:
             raise GcsError(
@@ -177,23 +160,7 @@ def run_study(
         ki = [g * scale for g in guesses]
         calibration = {"ki_guess": guesses[-1], "lpm_measured": q_meas, "scale": scale,
                        "target_lpm": cfg.levels_lpm[-1]}
-        specs = build_specs(cfg, ki)
-        features = _run_all(runners, specs, cfg, say, done0=1, total=total)
-    except KeyboardInterrupt:
-        # Ctrl-C: stop the runs still going on the firmware before the parameters are put
-        # back (they once ran on to their end, leaking, after the study had gone)
-        for r in runners:
-            try:
-                r.vehicle.abort()
-            except GcsError:
-                pass  # nothing running there, or the link is gone
-        raise
-    finally:
-        for r in runners:
-            try:
-                r.restore()
-            except GcsError:
-                pass  # the link is already gone; the study's error is the one to show
+        features = _run_all(fleet, build_specs(cfg, ki), cfg, say, done0=1, total=total)
     levels = summarize_levels(features, cfg)
     return StudyResult(
         config=cfg,
@@ -203,7 +170,7 @@ def run_study(
         levels=levels,
         sensitive=choose_sensitive_level(levels),
         detection=detection_analysis(features, cfg, threshold_pct),
-        vehicles=[r.sysid for r in runners],
+        vehicles=[lane.sysid for lane in fleet.lanes],
     )
 
 
@@ -212,64 +179,29 @@ def _describe(cfg: StudyConfig, s: RunSpec) -> str:
             f"{cfg.levels_lpm[s.level_index]:.2f} L/min seed {s.seed}")
 
 
-def _run_all(
-    runners: Sequence[_VehicleRunner],
-    specs: Sequence[RunSpec],
-    cfg: StudyConfig,
-    say: Progress,
-    done0: int,
-    total: int,
-) -> list[RunFeatures]:
-    """Share ``specs`` out over the runners (one thread each); keep spec order in the result."""
-    jobs: queue.Queue[tuple[int, RunSpec]] = queue.Queue()
-    for i, s in enumerate(specs):
-        jobs.put((i, s))
-    results: dict[int, RunFeatures] = {}
-    errors: list[BaseException] = []
+def _run_all(fleet: Fleet, specs: Sequence[RunSpec], cfg: StudyConfig, say: Progress,
+             done0: int, total: int) -> list[RunFeatures]:
+    """The runs over the fleet, in spec order; a refused run stops the study (with where)."""
     lock = threading.Lock()
-    stop = threading.Event()
+    finished = [0]
 
-    def describe(s: RunSpec) -> str:
-        return _describe(cfg, s)
+    def one(lane: FleetLane, s: RunSpec) -> RunFeatures:
+        text = _describe(cfg, s)
 
-    def work(runner: _VehicleRunner) -> None:
-        while not stop.is_set():
-            try:
-                i, s = jobs.get_nowait()
-            except queue.Empty:
-                return
-            try:
-                def on_progress(frac: float, s: RunSpec = s) -> None:
-                    with lock:
-                        say(describe(s), (done0 + len(results) + frac) / total)
-
-                rec = runner.run(s, cfg, on_progress)
-                feat = run_features(rec, s, cfg, runner.sysid)
-            except GcsError as exc:
-                # say which run failed where: the firmware's reason alone does not
-                err = GcsError(f"{describe(s)} on firmware {runner.sysid}: {exc}")
-                with lock:
-                    errors.append(err)
-                stop.set()
-                return
-            except BaseException as exc:  # noqa: B036 - handed to the caller below
-                with lock:
-                    errors.append(exc)
-                stop.set()
-                return
+        def on_progress(frac: float) -> None:
             with lock:
-                results[i] = feat
-                say(describe(s), (done0 + len(results)) / total)
+                say(text, (done0 + finished[0] + frac) / total)
 
-    if len(runners) == 1:
-        work(runners[0])
-    else:
-        threads = [threading.Thread(target=work, args=(r,), daemon=True) for r in runners]
-        for t in threads:
-            t.start()
-        for t in threads:
-            while t.is_alive():
-                t.join(0.2)  # short joins keep the main thread responsive to Ctrl-C
-    if errors:
-        raise errors[0]
-    return [results[i] for i in range(len(specs))]
+        try:
+            feat = run_features(_run_on(lane, s, on_progress), s, cfg, lane.sysid)
+        except LinkError:
+            raise  # the fleet hands the run to another firmware
+        except GcsError as exc:
+            # say which run failed where: the firmware's reason alone does not
+            raise GcsError(f"{text} on firmware {lane.sysid}: {exc}") from exc
+        with lock:
+            finished[0] += 1
+            say(text, (done0 + finished[0]) / total)
+        return feat
+
+    return fleet.map(one, specs)

@@ -18,7 +18,7 @@ Structure
   case with the three controllers overlaid).
 
 Conventions: SI units inside; the JSON keys of ``gcs robustness --json`` are in
-:meth:`RunResult.as_dict` (design.md names ``controller, spring_kn_m,
+:meth:`RunResult.as_dict` (docs/contract.md names ``controller, spring_kn_m,
 mass_add_kg, slaves, profile, settling_s, overshoot_pct, iae, hunting_um,
 u_rms``; the others are extra). Metrics that do not apply to a run (settling of
 a sine, hunting under a sine load) are ``None`` in JSON.

@@ -62,7 +62,7 @@ class RunResult:
     trace: Mapping[str, np.ndarray] | None = field(default=None, repr=False, compare=False)
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-ready dict with the design.md keys first."""
+        """JSON-ready dict with the docs/contract.md keys first."""
         c = self.spec.case
         d: dict[str, Any] = {
             "controller": self.spec.controller,

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 from ground_station.controller_params import gain_params, prefilter_params
 from ground_station.errors import GcsError
+from shared import wire
 
 __all__ = [
     "BAND",
@@ -33,7 +34,8 @@ THESIS_GAINS: tuple[float, float, float, float, float] = (175.6, 106.6, 169.4, 0
 
 
 #: RUN_EXPERIMENT profile ids used here (shared.wire.PROFILES)
-PROFILE_NAMES = {0: "step", 1: "alternating_step", 2: "random_step", 3: "sine"}
+#: the reference profiles the matrix uses (names as the wire has them)
+PROFILE_NAMES = {pid: wire.PROFILES[pid] for pid in (0, 1, 2, 3)}
 
 
 # The band used for settling (2 %) and the encoder count as its floor: the 2 % band

@@ -9,8 +9,11 @@ Prints ``bench: NAME = VALUE UNIT`` lines (``--json``: one JSON object instead):
 * ``fwsim_lockstep_rt_factor``: simulated seconds per wall second of a 60 s lockstep
   experiment through a real fwsim, command to final ACK (scheduler, link servicing and
   record storage included; compare ``loop_rt_factor`` of bench/loop.py, the engine alone);
-* ``record_download_s``: a 10 s record (all 11 columns) over the MAVLink log protocol,
-  CRC-checked, median of 3;
+* ``record_download_s``: a 10 s record (all 11 columns) fetched and CRC-checked the way
+  ``Vehicle.fetch_record`` does by default (over zenoh: one get on ``fwsim/N/records/ID``),
+  median of 5; ``record_download_log_s`` the same record over the MAVLink log protocol
+  (90-byte LOG_DATA frames, what MAVLink tools use), and ``record_download_speedup``
+  their ratio (log / get), measured side by side;
 * ``fleet_samples_per_s``: full-rate DEBUG_FLOAT_ARRAY samples per second received by one
   gcs from N firmware (default 10) running realtime experiments at once, with
   ``fleet_samples_lost`` (expected minus received);
@@ -84,13 +87,18 @@ def bench_params_and_download(n: int) -> dict:
                 v.run_experiment(4, 0.005, 60.0)
                 res["fwsim_lockstep_rt_factor"] = (60.0 / (time.perf_counter() - t0), "x")
                 rid = v.run_experiment(4, 0.005, 10.0)
-                times = []
-                for _ in range(3):
-                    t0 = time.perf_counter()
-                    rec = v.fetch_record(rid)
-                    times.append(time.perf_counter() - t0)
-                assert rec.n_samples == 10000
-                res["record_download_s"] = (statistics.median(times), "s")
+                times = {"auto": [], "log": []}
+                v.fetch_record(rid)  # warm-up: the record codec's imports
+                for _ in range(5):  # interleaved, so load hits both alike
+                    for via in times:
+                        t0 = time.perf_counter()
+                        rec = v.fetch_record(rid, via=via)
+                        times[via].append(time.perf_counter() - t0)
+                        assert rec.n_samples == 10000
+                get_s, log_s = (statistics.median(times[k]) for k in ("auto", "log"))
+                res["record_download_s"] = (get_s, "s")
+                res["record_download_log_s"] = (log_s, "s")
+                res["record_download_speedup"] = (log_s / get_s, "x")
                 res["record_bytes"] = (len(v.fetch_record_bytes(rid)), "B")
         finally:
             fw.stop()

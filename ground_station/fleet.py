@@ -53,7 +53,8 @@ class FleetLane:
     Parameters
     ----------
     vehicle : Vehicle
-        Needs ``sysid``, ``param_get``, ``param_set`` and ``abort``.
+        Needs ``sysid``, ``param_get_many``, ``param_set_many``, ``param_set`` and
+        ``abort`` (:class:`~ground_station.link.Vehicle`).
     """
 
     def __init__(self, vehicle: Any) -> None:
@@ -65,15 +66,19 @@ class FleetLane:
         self.saved: dict[str, float] = {}
 
     def set_params(self, values: dict[str, float]) -> None:
-        """Set the parameters whose value differs from what this lane last set."""
-        for name, value in values.items():
-            value = float(value)
-            if self._set.get(name) == value:
-                continue
-            if name not in self.saved:
-                self.saved[name] = self.vehicle.param_get(name)
-            self.vehicle.param_set(name, value)
-            self._set[name] = value
+        """Set the parameters whose value differs from what this lane last set.
+
+        All at once: the values before the first change are read in one batch, the
+        changes sent in another, each confirmed by its own PARAM_VALUE
+        (:meth:`~ground_station.link.Vehicle.param_set_many`).
+        """
+        changed = {n: float(v) for n, v in values.items() if self._set.get(n) != float(v)}
+        first = [n for n in changed if n not in self.saved]
+        if first:
+            self.saved.update(self.vehicle.param_get_many(first))
+        if changed:
+            self.vehicle.param_set_many(changed)
+            self._set.update(changed)
 
     def restore(self, keep: Iterable[str] = ()) -> list[str]:
         """Put back every parameter this lane changed, except those named in ``keep``.
@@ -89,6 +94,18 @@ class FleetLane:
             A note for each parameter that could not be put back (empty when all were).
         """
         keep = set(keep)
+        back = {n: v for n, v in self.saved.items() if n not in keep}
+        try:
+            self.vehicle.param_set_many(back)  # the usual case: all put back at once
+        except LinkError as exc:
+            return [f"firmware {self.sysid}: parameters not restored: {exc}"]
+        except GcsError:
+            pass  # one refused: one at a time below, to say which
+        else:
+            for name in back:
+                del self.saved[name]
+                self._set.pop(name, None)  # the next run uploads it again
+            return []
         notes = []
         for name, value in list(self.saved.items()):
             if name in keep:

@@ -15,9 +15,11 @@ Zenoh (both sides)
     See docs/link.md.
 
     :class:`FirmwareZenoh` subscribes ``fwsim/N/mavlink/in``, publishes
-    ``fwsim/N/mavlink/out`` and holds the liveliness token ``fwsim/N/alive``;
-    :class:`GcsZenoh` subscribes ``fwsim/*/mavlink/out``, publishes to each
-    firmware's ``in`` key and watches the liveliness tokens.
+    ``fwsim/N/mavlink/out``, holds the liveliness token ``fwsim/N/alive`` and
+    (:meth:`FirmwareZenoh.serve_records`) answers gets on ``fwsim/N/records/ID``
+    with a record's bytes; :class:`GcsZenoh` subscribes ``fwsim/*/mavlink/out``,
+    publishes to each firmware's ``in`` key, watches the liveliness tokens and
+    fetches records (:meth:`GcsZenoh.get_record`).
 
 Plain MAVLink
     :class:`MavlinkTransport` wraps a pymavlink connection string
@@ -183,6 +185,8 @@ class FirmwareZenoh(Transport):
         self._sub = session.declare_subscriber(wire.key_in(sysid), self._on_sample)
         self._token = session.liveliness().declare_token(wire.key_alive(sysid))
 
+        self._records: zenoh.Queryable | None = None
+
     def _on_sample(self, sample: zenoh.Sample) -> None:
         self._deliver(sample.payload.to_bytes(), None)
 
@@ -190,8 +194,31 @@ class FirmwareZenoh(Transport):
         if data:
             self._pub.put(data)
 
+    def serve_records(self, lookup: Callable[[int], bytes | None]) -> None:
+        """Answer gets on ``fwsim/N/records/ID`` with ``lookup(ID)`` (None: an error reply).
+
+        ``lookup`` runs on a zenoh thread, beside the firmware's loop: it must only
+        read (a record once stored never changes).
+        """
+        def on_query(query: zenoh.Query) -> None:
+            key = str(query.key_expr)
+            rid = wire.record_id_from_key(key)
+            try:
+                data = lookup(rid) if rid is not None else None
+            except Exception as exc:  # a failed read is an answer, never a dead queryable
+                query.reply_err(f"record {rid}: {exc}")
+                return
+            if data is None:
+                what = f"no record {rid}" if rid is not None else f"not one record id: {key}"
+                query.reply_err(what)
+            else:
+                query.reply(key, data)
+
+        self._records = self.session.declare_queryable(wire.key_records(self.sysid), on_query)
+
     def close(self) -> None:
-        _undeclare((self._token, self._sub, self._pub))
+        _undeclare([e for e in (self._records, self._token, self._sub, self._pub)
+                    if e is not None])
 
     @property
     def name(self) -> str:
@@ -240,6 +267,24 @@ class GcsZenoh(Transport):
                 if pub is None:
                     pub = self._pubs[target] = _publisher(self.session, wire.key_in(target))
             pub.put(data)
+
+    def get_record(self, sysid: int, record_id: int, timeout: float = 10.0) -> bytes | None:
+        """Record ``record_id``'s bytes from firmware ``sysid`` by one zenoh get.
+
+        Returns None when nobody answers (a firmware without the queryable: the
+        caller falls back to the MAVLink log protocol).
+
+        Raises
+        ------
+        LookupError
+            The firmware answered that it has no such record (its reason).
+        """
+        replies = self.session.get(wire.key_record(sysid, record_id), timeout=timeout)
+        for reply in replies:  # ends when every queryable answered, or at the timeout
+            if reply.ok is not None:
+                return reply.ok.payload.to_bytes()
+            raise LookupError(reply.err.payload.to_string())
+        return None
 
     def close(self) -> None:
         _undeclare([self._live, self._sub, *self._pubs.values()])

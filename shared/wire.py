@@ -12,7 +12,9 @@ Conventions
   Ground station: sysid :data:`GCS_SYSID` = 255, compid :data:`GCS_COMPID` = 190.
 * Zenoh: ``fwsim/N/mavlink/in`` carries frames to firmware N, ``fwsim/N/mavlink/out``
   frames from it, ``fwsim/N/alive`` is its liveliness token. A payload is one
-  or more whole MAVLink 2 frames, concatenated.
+  or more whole MAVLink 2 frames, concatenated. ``fwsim/N/records/ID`` is a
+  queryable: a get answers record ID's checksummed bytes (shared.records) in one
+  reply, beside the MAVLink log protocol that serves the same bytes in LOG_DATA.
 * Sample batches (full-rate telemetry) travel in DEBUG_FLOAT_ARRAY, see
   :func:`pack_samples`.
 """
@@ -48,6 +50,9 @@ __all__ = [
     "key_alive",
     "KEY_ALL_OUT",
     "KEY_ALL_ALIVE",
+    "key_record",
+    "key_records",
+    "record_id_from_key",
     "sysid_from_key",
     "new_mav",
     "split_frames",
@@ -164,6 +169,27 @@ def key_out(sysid: int) -> str:
 def key_alive(sysid: int) -> str:
     """Zenoh liveliness token of firmware ``sysid``."""
     return f"fwsim/{_check_sysid(sysid)}/alive"
+
+
+def key_record(sysid: int, record_id: int) -> str:
+    """Zenoh key of record ``record_id`` of firmware ``sysid`` (a query answers its bytes)."""
+    if not isinstance(record_id, numbers.Integral) or not 1 <= int(record_id) <= 0xFFFF:
+        raise ValueError(f"record id must be an integer in 1..65535, got {record_id!r}")
+    return f"fwsim/{_check_sysid(sysid)}/records/{int(record_id)}"
+
+
+def key_records(sysid: int) -> str:
+    """Key expression of every record of firmware ``sysid`` (its queryable)."""
+    return f"fwsim/{_check_sysid(sysid)}/records/*"
+
+
+def record_id_from_key(key: str) -> int | None:
+    """The record id of a ``fwsim/N/records/ID`` key, or None if it names no one record."""
+    parts = str(key).split("/")
+    if len(parts) != 4 or parts[0] != "fwsim" or parts[2] != "records" or not parts[3].isdigit():
+        return None
+    rid = int(parts[3])
+    return rid if 1 <= rid <= 0xFFFF else None
 
 
 def sysid_from_key(key: str) -> int | None:

@@ -99,6 +99,51 @@ def test_log_list_and_missing_record(link) -> None:
         v.fetch_record(999)
 
 
+def test_record_by_zenoh_get_equals_the_log_protocol_bytes(link) -> None:
+    """The queryable fwsim/N/records/ID and the MAVLink log protocol serve the same bytes."""
+    v = link.vehicle()
+    rid = v.run_experiment(3, 0.003, 2.0, seed=4)
+    size = [e["size"] for e in v.log_entries() if e["id"] == rid][0]
+    by_get = v.fetch_record_bytes(rid, via="zenoh")
+    by_log = v.fetch_record_bytes(rid, via="log")
+    assert len(by_get) == size and by_get == by_log
+    rec = v.fetch_record(rid, via="zenoh")
+    assert rec == v.fetch_record(rid, via="log") and rec.id == rid and rec.n_samples == 2000
+    for via in ("zenoh", "log"):
+        with pytest.raises(GcsError, match="no record 999"):
+            v.fetch_record(999, via=via)
+    with pytest.raises(GcsError, match="via must be one of"):
+        v.fetch_record(rid, via="ftp")
+
+
+def test_records_queryable_refuses_what_is_not_one_record(link) -> None:
+    """A get on a wildcard or a bad id is an error reply, never a crash or a flood."""
+    v = link.vehicle()
+    rid = v.run_experiment(0, 0.002, 0.2)
+    session = link.transport.session
+    for key in (f"fwsim/{v.sysid}/records/*", f"fwsim/{v.sysid}/records/0",
+                f"fwsim/{v.sysid}/records/70000"):
+        replies = list(session.get(key, timeout=3.0))
+        assert len(replies) == 1 and replies[0].ok is None, key
+        assert "record" in replies[0].err.payload.to_string()
+    assert v.fetch_record(rid).n_samples == 200  # and it still answers
+
+
+def test_a_record_that_is_not_the_one_asked_for_is_refused(fwsim_factory, tmp_path) -> None:
+    """A stored file whose record says another id (a store mixed up by hand) is an error."""
+    from firmware_sim.storage import StateDir
+    from shared.records import Record, encode_record
+
+    state = tmp_path / "mixed"
+    StateDir(state).save_record_bytes(3, encode_record(Record(7, {}, {"t": np.zeros(5)})))
+    fw = fwsim_factory(state_dir=state)
+    with connect(connect=[fw.endpoint]) as lk:
+        v = lk.vehicle()
+        for via in ("zenoh", "log"):
+            with pytest.raises(GcsError, match="asked firmware 1 for record 3, got record 7"):
+                v.fetch_record(3, via=via)
+
+
 def test_resend_is_answered_not_rerun(link) -> None:
     """A COMMAND_LONG resent with confirmation > 0 gets the same record id, no new record."""
     v = link.vehicle()

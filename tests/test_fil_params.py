@@ -86,6 +86,35 @@ def test_unknown_names_and_non_integers(link) -> None:
         v.param_set("CTL_MODE", 1.5)
 
 
+def test_batched_sets_and_gets_confirm_each_value(link) -> None:
+    """param_set_many sends every PARAM_SET at once; each is confirmed by its PARAM_VALUE."""
+    v = link.vehicle()
+    values = {"FOPID_KP": 120.5, "FOPID_KI": 60.25, "FOPID_KD": 33.0, "FOPID_LAM": 0.7,
+              "FOPID_MU": 0.3, "CTL_MODE": 2, "SIM_LEAK_T0": 1.5}
+    held = v.param_set_many(values)
+    assert held == {n: float(np.float32(x)) for n, x in values.items()}
+    assert isinstance(held["CTL_MODE"], int)  # INT32 travels bytewise, its type learned first
+    # the firmware holds them (one read each, in order) and a batched read agrees
+    assert {n: v.param_get(n) for n in values} == held
+    assert v.param_get_many(list(values)) == held
+
+
+def test_a_batched_set_with_a_refused_value_sets_the_rest_and_says_why(link) -> None:
+    v = link.vehicle()
+    before = v.param_get("FOPID_LAM")
+    with pytest.raises(RejectedError, match=r"PARAM_SET FOPID_LAM rejected: .*out of range"):
+        v.param_set_many({"FOPID_KP": 99.5, "FOPID_LAM": 5.0, "FOPID_KD": 12.0})
+    assert v.param_get_many(["FOPID_KP", "FOPID_LAM", "FOPID_KD"]) == {
+        "FOPID_KP": 99.5, "FOPID_LAM": before, "FOPID_KD": 12.0}
+    with pytest.raises(RejectedError, match="PARAM_SET NO_SUCH rejected: unknown parameter"):
+        v.param_set_many({"FOPID_KP": 98.0, "NO_SUCH": 1.0})
+    with pytest.raises(RejectedError, match="unknown parameter"):
+        v.param_get_many(["FOPID_KP", "NO_SUCH"])
+    with pytest.raises(RejectedError, match="integer"):
+        v.param_set_many({"FOPID_KP": 97.0, "CTL_MODE": 1.5})
+    assert v.param_get("FOPID_KP") != 97.0  # nothing was sent: values encode first
+
+
 def test_int_params_accept_bytewise_and_cast(link) -> None:
     """QGroundControl sends INT32 bytewise, MAVProxy as a float cast: both set 3."""
     v = link.vehicle()

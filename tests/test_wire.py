@@ -44,6 +44,18 @@ def test_keys_and_sysid_checks() -> None:
     assert wire.CMD_LEAK_MONITOR == 31012
 
 
+def test_record_keys() -> None:
+    assert wire.key_record(3, 17) == "fwsim/3/records/17"
+    assert wire.key_records(3) == "fwsim/3/records/*"
+    assert wire.record_id_from_key("fwsim/3/records/17") == 17
+    for key in ("fwsim/3/records/*", "fwsim/3/records/0", "fwsim/3/records/65536",
+                "fwsim/3/records", "fwsim/3/mavlink/out", "fwsim/3/records/1/x"):
+        assert wire.record_id_from_key(key) is None, key
+    for bad in (0, 65536, 1.5, "2"):
+        with pytest.raises(ValueError, match="record id"):
+            wire.key_record(3, bad)
+
+
 def test_reader_splits_concatenated_frames() -> None:
     frames = _frames(30)
     reader = wire.FrameReader(wire.new_mav(255, 190))

@@ -152,6 +152,9 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
             self.wakeup.set()
 
         via.set_receiver(on_data)
+        serve = getattr(via, "serve_records", None)
+        if serve is not None:  # zenoh: whole records answer fwsim/N/records/ID
+            serve(self.record_bytes)
 
     def send(self, msg, to: Transport | None = None) -> None:
         """Queue a message for one transport (``to``) or all of them."""

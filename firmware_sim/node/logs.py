@@ -1,4 +1,11 @@
-"""The MAVLink log protocol serving the experiment records."""
+"""The experiment records served: the MAVLink log protocol, and whole over zenoh.
+
+The MAVLink log protocol (LOG_REQUEST_LIST / LOG_ENTRY / LOG_REQUEST_DATA /
+LOG_DATA, 90 bytes a frame) is for every MAVLink tool; over zenoh the same
+checksummed bytes also answer a get on ``fwsim/N/records/ID`` in one reply
+(:meth:`LogProtocol.record_bytes`, from the transport's thread), which is how the
+ground station fetches them (a 10 s record: ~2100 LOG_DATA frames, or one reply).
+"""
 
 from __future__ import annotations
 
@@ -28,14 +35,24 @@ class LogProtocol:
             # nothing in the range: an empty entry says so (id 0 is never a record)
             self.send(self.mav.log_entry_encode(0, len(ids), ids[-1], 0, 0), via)
 
-    def _record_bytes(self, rid: int) -> bytes | None:
-        if self._log_cache and self._log_cache[0] == rid:
-            return self._log_cache[1]
+    def record_bytes(self, rid: int) -> bytes | None:
+        """Record ``rid``'s stored bytes, None if there is none; safe from any thread.
+
+        It only reads: the last record written (``_log_cache``, one tuple read)
+        or the store, whose files are renamed into place whole and never change.
+        """
+        cache = self._log_cache
+        if cache is not None and cache[0] == rid:
+            return cache[1]
         try:
-            data = self.state.load_record_bytes(rid)
+            return self.state.load_record_bytes(rid)
         except (KeyError, OSError):
             return None
-        self._log_cache = (rid, data)
+
+    def _record_bytes(self, rid: int) -> bytes | None:
+        data = self.record_bytes(rid)
+        if data is not None:
+            self._log_cache = (rid, data)  # LOG_DATA requests come in many ranges
         return data
 
     def _on_log_request_data(self, msg, via, now) -> None:

@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
             values = v.param_list()
             data = {"sysid": v.sysid, "params": values}
         elif action == "get":
-            values = {n: v.param_get(n) for n in args.names}
+            values = v.param_get_many(args.names)  # all in flight at once
             data = {"sysid": v.sysid, "params": values}
         elif action == "set":
             values = {n: v.param_set(n, val) for n, val in pairs}

@@ -160,6 +160,23 @@ class Link:
         except Exception as exc:
             raise LinkError(f"send failed on {self.transport.name}: {exc}") from exc
 
+    def send_many(self, msgs: Sequence, sysid: int | None = None) -> None:
+        """Pack and send several messages in one payload (one zenoh put; UDP: a datagram each)."""
+        if not msgs:
+            return
+        with self._send_lock:
+            if self.key is not None:
+                self.mav.signing.timestamp = max(self.mav.signing.timestamp,
+                                                 signing_timestamp())
+            frames = [m.pack(self.mav) for m in msgs]
+        if self.tlog is not None:
+            for frame in frames:
+                self.tlog.write(frame)
+        try:
+            self.transport.send(b"".join(frames), sysid)
+        except Exception as exc:
+            raise LinkError(f"send failed on {self.transport.name}: {exc}") from exc
+
     def _command_lock(self, sysid: int, command: int) -> threading.Lock:
         # COMMAND_ACK names only the command id: one call per (firmware, command) at a time
         with self._lock:

@@ -1,4 +1,11 @@
-"""Records over the MAVLink log protocol, gaps re-requested, CRC-checked."""
+"""Records from the firmware: one zenoh get, or the MAVLink log protocol; CRC-checked.
+
+Over zenoh a record is fetched whole from the firmware's queryable
+``fwsim/N/records/ID`` (one reply); over plain MAVLink, or from a firmware that does
+not answer the get, over the log protocol (90-byte LOG_DATA frames, gaps
+re-requested). Both give the same checksummed bytes, and :meth:`LogClient.fetch_record`
+checks them the same way whichever way they came.
+"""
 
 from __future__ import annotations
 
@@ -17,8 +24,13 @@ if TYPE_CHECKING:  # numpy and the record codec load with the first record fetch
     from shared.records import Record
 
 
+#: how a record travels: ``auto`` (zenoh get when the link is zenoh, else the log
+#: protocol), ``zenoh`` (the get only), ``log`` (the MAVLink log protocol only)
+RECORD_VIA = ("auto", "zenoh", "log")
+
+
 class LogClient:
-    """Records over the MAVLink log protocol, gaps re-requested, CRC-checked."""
+    """Records from the firmware: one zenoh get, or the MAVLink log protocol; CRC-checked."""
 
     # --- records -------------------------------------------------------------------
     def log_entries(self, timeout: float = 3.0) -> list[dict]:
@@ -72,13 +84,39 @@ class LogClient:
             self.link.unexpect(w)
         raise LinkError(f"no LOG_ENTRY for record {record_id} from firmware {self.sysid}")
 
-    def fetch_record_bytes(self, record_id: int, idle_timeout: float = 3.0) -> bytes:
-        """Download a record's raw bytes over the log protocol (gaps re-requested)."""
-        import numpy as np
+    def fetch_record_bytes(self, record_id: int, idle_timeout: float = 3.0,
+                           via: str = "auto") -> bytes:
+        """Download a record's raw bytes (``via``: see :data:`RECORD_VIA`).
 
+        Raises
+        ------
+        GcsError
+            Bad id or ``via``; the firmware has no such record.
+        LinkError
+            No answer (``via="zenoh"``: no queryable answered).
+        """
         if not isinstance(record_id, numbers.Integral) or not 1 <= int(record_id) <= 0xFFFF:
             raise GcsError(f"record id must be an integer in 1..65535, got {record_id!r}")
+        if via not in RECORD_VIA:
+            raise GcsError(f"via must be one of {RECORD_VIA}, got {via!r}")
         record_id = int(record_id)
+        get = getattr(self.link.transport, "get_record", None)
+        if via != "log" and get is not None:
+            try:
+                data = get(self.sysid, record_id, timeout=max(idle_timeout, 1.0))
+            except LookupError as exc:
+                raise GcsError(f"firmware {self.sysid}: {exc}") from None
+            if data is not None:
+                return data
+        if via == "zenoh":
+            raise LinkError(f"record {record_id}: no answer from fwsim/{self.sysid}/records "
+                            f"on {self.link.transport.name}")
+        return self._fetch_record_log(record_id, idle_timeout)
+
+    def _fetch_record_log(self, record_id: int, idle_timeout: float) -> bytes:
+        """A record's bytes over the MAVLink log protocol (gaps re-requested)."""
+        import numpy as np
+
         size = self._log_size(record_id)
         chunk = 90
         n_chunks = (size + chunk - 1) // chunk
@@ -121,16 +159,29 @@ class LogClient:
             self.link.unexpect(w)
         return bytes(buf)
 
-    def fetch_record(self, record_id: int) -> Record:
-        """Download and verify (CRC-32 end to end) record ``record_id``."""
+    def fetch_record(self, record_id: int, via: str = "auto") -> Record:
+        """Download and verify record ``record_id`` (``via``: see :data:`RECORD_VIA`).
+
+        The one path of every record, whichever way its bytes came: CRC-32 end to
+        end, then the record must be the one asked for (its id).
+
+        Raises
+        ------
+        LinkError
+            Corrupt bytes, or a record that is not the one asked for.
+        """
         from shared.records import RecordFormatError, decode_record
 
-        data = self.fetch_record_bytes(record_id)
+        data = self.fetch_record_bytes(record_id, via=via)
         try:
-            return decode_record(data)
+            rec = decode_record(data)
         except RecordFormatError as exc:
             raise LinkError(f"record {record_id} from firmware {self.sysid} corrupt: {exc}") \
                 from exc
+        if rec.id != int(record_id):
+            raise LinkError(f"asked firmware {self.sysid} for record {record_id}, "
+                            f"got record {rec.id}")
+        return rec
 
 
 def _missing_ranges(have: np.ndarray) -> list[tuple[int, int]]:

@@ -1,4 +1,11 @@
-"""The parameter protocol, client side: get, set (read back), list, store."""
+"""The parameter protocol, client side: get, set (read back), list, store.
+
+:meth:`ParamClient.param_get_many` and :meth:`ParamClient.param_set_many` put many
+requests in flight at once (one payload), each still answered by its own
+PARAM_VALUE; whatever is not answered within one attempt goes through the
+one-at-a-time :meth:`~ParamClient.param_get` / :meth:`~ParamClient.param_set`
+with their retries and read-back, so a batch answers as truly as single calls do.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +13,7 @@ import math
 import queue
 import struct
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
 
 from ground_station.errors import GcsError, LinkError, RejectedError
 from shared import events, wire
@@ -73,10 +80,88 @@ class ParamClient:
             f"tries of {_PARAM_TIMEOUT:g} s"
         )
 
+    def _param_batch(self, requests: Mapping[str, object], what: str,
+                     accept: Mapping[str, Callable[[object], bool]] | None = None,
+                     ) -> dict[str, object]:
+        """Send every request at once; the answering PARAM_VALUE per name, one attempt.
+
+        The batched form of :meth:`_param_exchange`'s first attempt: a name's answer is
+        its first PARAM_VALUE that ``accept[name]`` takes, or, after a refusal
+        STATUSTEXT for it, the (unchanged) PARAM_VALUE that follows, marked with
+        ``_refusal``. Names without an answer are simply absent: the caller retries them.
+        """
+        names = set(requests)
+
+        def pred(m) -> bool:
+            if not self._from_me(m):
+                return False
+            if m.get_type() == "PARAM_VALUE":
+                return wire.text_field(m.param_id) in names
+            return m.get_type() == "STATUSTEXT" and f"{what} " in m._text and " rejected" in m._text
+
+        got: dict[str, object] = {}
+        refusals: dict[str, str] = {}
+        w = self.link.expect(pred)
+        try:
+            self.link.send_many(list(requests.values()), self.sysid)
+            deadline = time.monotonic() + _PARAM_TIMEOUT
+            while len(got) < len(names) and (remaining := deadline - time.monotonic()) > 0:
+                try:
+                    msg = w.q.get(timeout=remaining)
+                except queue.Empty:
+                    break
+                if msg.get_type() == "STATUSTEXT":
+                    for name in names - set(got):
+                        if msg._text.startswith(f"{what} {name} rejected"):
+                            refusals[name] = msg._text
+                    continue
+                name = wire.text_field(msg.param_id)
+                if name in got:
+                    continue
+                if name in refusals:
+                    msg._refusal = refusals[name]
+                    got[name] = msg
+                elif accept is None or accept[name](msg):
+                    got[name] = msg
+        finally:
+            self.link.unexpect(w)
+        return got
+
     def _decode_value(self, msg) -> float | int:
         name = wire.text_field(msg.param_id)
         self._types[name] = msg.param_type
         return wire.param_from_wire(msg.param_value, msg.param_type)
+
+    def _learn_types(self, names: Iterable[str]) -> None:
+        """Read the parameters whose type is not known yet (INT32 values travel bytewise).
+
+        Raises
+        ------
+        RejectedError
+            ``PARAM_SET NAME rejected: unknown parameter`` for a name the firmware lacks.
+        """
+        unknown = [n for n in names if n not in self._types]
+        if not unknown:
+            return
+        try:
+            self.param_get_many(unknown)  # in order: each read answered learns a type
+        except RejectedError as exc:
+            name = next(n for n in unknown if n not in self._types)  # the one refused
+            raise RejectedError(f"firmware {self.sysid}: PARAM_SET {name} rejected: "
+                                f"unknown parameter") from exc
+
+    def _encode_value(self, name: str, value: float) -> float:
+        """``value`` as ``name``'s PARAM_SET float (its type known); RejectedError if it cannot."""
+        ptype = self._types[name]
+        try:
+            wire_value = wire.param_to_wire(value, ptype)
+        except (TypeError, ValueError, OverflowError, struct.error) as exc:
+            raise RejectedError(f"{name}: cannot encode {value!r} as its type: {exc}") from exc
+        if ptype == mavlink.MAV_PARAM_TYPE_INT32 and isinstance(value, float) and (
+            not math.isfinite(value) or value != round(value)
+        ):
+            raise RejectedError(f"{name} is an integer parameter, got {value!r}")
+        return wire_value
 
     def param_get(self, name: str) -> float | int:
         """Current value of parameter ``name`` (int for INT32 parameters).
@@ -104,21 +189,9 @@ class ParamClient:
             The firmware refused (NaN, out of range, unknown name, unsigned): its reason.
         """
         _check_name(name)
-        if name not in self._types:
-            try:
-                self.param_get(name)  # learn its type (INT32 values travel bytewise)
-            except RejectedError as exc:
-                raise RejectedError(f"firmware {self.sysid}: PARAM_SET {name} rejected: "
-                                    f"unknown parameter") from exc
+        self._learn_types([name])
         ptype = self._types[name]
-        try:
-            wire_value = wire.param_to_wire(value, ptype)
-        except (TypeError, ValueError, OverflowError, struct.error) as exc:
-            raise RejectedError(f"{name}: cannot encode {value!r} as its type: {exc}") from exc
-        if ptype == mavlink.MAV_PARAM_TYPE_INT32 and isinstance(value, float) and (
-            not math.isfinite(value) or value != round(value)
-        ):
-            raise RejectedError(f"{name} is an integer parameter, got {value!r}")
+        wire_value = self._encode_value(name, value)
         enc = self.link.mav.param_set_encode
         want = wire.param_from_wire(wire_value, ptype)
         msg = self._param_exchange(
@@ -134,6 +207,66 @@ class ParamClient:
                 f"firmware {self.sysid}: PARAM_SET {name}: it holds {got:g}, not {want:g} "
                 f"(set by another ground station meanwhile?)")
         return got
+
+    def param_get_many(self, names: Iterable[str]) -> dict[str, float | int]:
+        """Current values of ``names``, read all at once (see the module docstring).
+
+        Raises
+        ------
+        RejectedError, LinkError
+            As :meth:`param_get`, for the first name that fails.
+        """
+        names = list(dict.fromkeys(names))
+        for name in names:
+            _check_name(name)
+        if len(names) == 1:
+            return {names[0]: self.param_get(names[0])}
+        enc = self.link.mav.param_request_read_encode
+        got = self._param_batch(
+            {n: enc(self.sysid, wire.FW_COMPID, n.encode(), -1) for n in names},
+            "PARAM_REQUEST_READ")
+        return {n: self._decode_value(got[n]) if n in got else self.param_get(n) for n in names}
+
+    def param_set_many(self, values: Mapping[str, float]) -> dict[str, float | int]:
+        """Set every ``name: value`` at once; returns the values the firmware now holds.
+
+        All PARAM_SETs are in flight together, each confirmed by its own PARAM_VALUE
+        holding the value asked for; a name without that confirmation within one
+        attempt is set again by :meth:`param_set` (retries, read-back). Every value
+        is encoded before the first is sent.
+
+        Raises
+        ------
+        RejectedError
+            The firmware refused a value (its reason), or one cannot be encoded; the
+            others of the batch are set.
+        """
+        values = dict(values)
+        for name in values:
+            _check_name(name)
+        self._learn_types(values)
+        wire_values = {n: self._encode_value(n, v) for n, v in values.items()}
+        want = {n: wire.param_from_wire(w, self._types[n]) for n, w in wire_values.items()}
+        enc = self.link.mav.param_set_encode
+        got = self._param_batch(
+            {n: enc(self.sysid, wire.FW_COMPID, n.encode(), w, self._types[n])
+             for n, w in wire_values.items()},
+            "PARAM_SET",
+            accept={n: (lambda m, x=x: wire.param_from_wire(m.param_value, m.param_type) == x)
+                    for n, x in want.items()})
+        out: dict[str, float | int] = {}
+        refused = []
+        for name, value in values.items():
+            if name not in got:
+                out[name] = self.param_set(name, value)  # one at a time: retries, read-back
+                continue
+            out[name] = self._decode_value(got[name])
+            if out[name] != want[name]:
+                refused.append(f"{getattr(got[name], '_refusal', None) or name} "
+                               f"(value stays {out[name]:g})")
+        if refused:
+            raise RejectedError(f"firmware {self.sysid}: " + "; ".join(refused))
+        return out
 
     def param_list(self, timeout: float = 10.0) -> dict[str, float | int]:
         """Every parameter, in index order (missing ones re-requested by index)."""

@@ -317,7 +317,19 @@ def _gcs(*argv: str, timeout: float = 120) -> subprocess.CompletedProcess:
     return subprocess.run([*GCS, *argv], capture_output=True, text=True, timeout=timeout)
 
 
-def test_cli_design_json_and_what_json_says(tmp_path):
+def _main(argv: list[str], capsys) -> tuple[int, str, str]:
+    """``gcs ARGV`` in this process (the same entry point, without a new interpreter)."""
+    from ground_station.cli import main
+
+    try:
+        rc = main(argv)
+    except SystemExit as exc:  # argparse's refusals
+        rc = int(exc.code)
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_cli_design_json_and_what_json_says(tmp_path, capsys):
     design = tmp_path / "design.json"
     design.write_text(json.dumps({"ftc": {"rho": list(FTC_THESIS)},
                                   "prefilter": {"k": 2.4, "zeros": [25.0], "poles": [5.0, 12.0],
@@ -340,9 +352,9 @@ def test_cli_design_json_and_what_json_says(tmp_path):
     assert (tmp_path / "api" / "check_out.txt").read_text() == \
         (out / "check_out.txt").read_text()
     assert same["controller"]["gains"] == ctl["gains"]
-    human = _gcs("export", "c", "--design", str(design), "--out", str(out))
-    assert human.returncode == 0, human.stderr
-    assert "make -C" in human.stdout and "FOPID + prefilter" in human.stdout
+    rc, text, err = _main(["export", "c", "--design", str(design), "--out", str(out)], capsys)
+    assert rc == 0, err
+    assert "make -C" in text and "FOPID + prefilter" in text and "headroom" in text
 
 
 @pytest.mark.parametrize(("argv", "expected"), [
@@ -357,15 +369,23 @@ def test_cli_design_json_and_what_json_says(tmp_path):
     (["--wb", "0.1", "--timeout", "1"], "--wb apply to --design, --gains or --mode"),
     (["--connect", "tcp/127.0.0.1:9", "--timeout", "1"], "no answer from any firmware"),
 ])
-def test_cli_bad_input_is_one_clear_line(argv, expected, tmp_path):
-    done = _gcs("export", "c", "--out", str(tmp_path / "x"), *argv, timeout=60)
-    assert done.returncode == 2, done.stdout + done.stderr
-    assert expected in done.stderr, done.stderr
-    assert "Traceback" not in done.stderr
+def test_cli_bad_input_is_one_clear_line(argv, expected, tmp_path, capsys):
+    rc, out, err = _main(["export", "c", "--out", str(tmp_path / "x"), *argv], capsys)
+    assert rc == 2, out + err
+    assert expected in err, err
     assert not (tmp_path / "x").exists()  # nothing half written
 
 
-def test_cli_bad_design_files(tmp_path):
+def test_cli_error_exits_2_with_one_line(tmp_path):
+    # the real process: status 2, one message line, no traceback
+    done = _gcs("export", "c", "--gains", "175.6", "-5", "169.4", "0.651", "0.168", "--out",
+                str(tmp_path / "x"))
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        "gcs export: error: controller parameter refused: FOPID_KI: -5 out of range [0, 1e+06]"]
+
+
+def test_cli_bad_design_files(tmp_path, capsys):
     for text, expected in [("{", "not JSON"), ("[1]", "expected a JSON object"),
                            ('{"prefilter": null}', "expected key 'ftc.rho'"),
                            ('{"ftc": {"rho": [1, 2]}, "prefilter": null}', "expected 5 numbers"),
@@ -373,10 +393,11 @@ def test_cli_bad_design_files(tmp_path):
                             "as a list of numbers")]:
         path = tmp_path / "d.json"
         path.write_text(text)
-        done = _gcs("export", "c", "--design", str(path), "--out", str(tmp_path / "x"))
-        assert done.returncode == 2 and expected in done.stderr, (text, done.stderr)
+        rc, _, err = _main(["export", "c", "--design", str(path), "--out", str(tmp_path / "x")],
+                           capsys)
+        assert rc == 2 and expected in err, (text, err)
     path.write_text('{"ftc": {"rho": [175.6, 106.6, 169.4, 0.651, 0.168]}, "prefilter": null}')
     blocker = tmp_path / "file"
     blocker.write_text("")
-    done = _gcs("export", "c", "--design", str(path), "--out", str(blocker))
-    assert done.returncode == 2 and "cannot write the export" in done.stderr
+    rc, _, err = _main(["export", "c", "--design", str(path), "--out", str(blocker)], capsys)
+    assert rc == 2 and "cannot write the export" in err

@@ -197,9 +197,9 @@ def _cascade(cas: Cascade, x_max: float, who: str, out_fmt: str,
             nb = _section(cas.sections[si], v, f"{who} b{bi} s{si - br.first}", "um Q32")
             nodes.append(nb)
             v, brail = min(nb.out, SAT), brail or nb.rail
+        # after an integrator the bound starts from the rail value itself
         gb = _gain(br.m, br.e, SAT if brail else v)
-        nodes.append(NodeBound(f"{who} b{bi} gain", out_fmt, 0.0, min(gb, SAT) if brail else gb,
-                               rail=brail))
+        nodes.append(NodeBound(f"{who} b{bi} gain", out_fmt, 0.0, gb))
         total += min(gb, SAT)
         rail = rail or brail
     return total, rail
@@ -219,8 +219,8 @@ def worst_case(fx: FxController, in_max_um: int = 1_000_000) -> RangeReport:
     nodes.append(NodeBound("e_syn", "um Q32", 0.0, es))
     ec = min(er + es, float(SAT))
     nodes.append(NodeBound("e_c", "um Q32", 0.0, er + es))
-    u, rail = _cascade(fx.controller, ec, "controller", "V Q40", nodes)
-    nodes.append(NodeBound("u (before the valve clamp)", "V Q40", u, min(u, SAT), rail=rail))
+    u, _ = _cascade(fx.controller, ec, "controller", "V Q40", nodes)
+    nodes.append(NodeBound("u (before the valve clamp)", "V Q40", u, u))
     return RangeReport(int(in_max_um), tuple(nodes))
 
 

@@ -158,9 +158,10 @@ def _verdict(report: RangeReport) -> list[str]:
     else:
         lines += ["Every bounded node stays below the rail (headroom > 0 bits)."]
     if any(n.rail for n in report.nodes):
-        lines += ["A node marked 'rail' is a pure integrator (pole exactly at z = 1) or",
-                  "fed by one: no finite bound exists; it saturates and holds at the rail,",
-                  "and the anti-windup holds it while the valve is saturated."]
+        lines += ["A node marked 'rail' is a pure integrator (pole exactly at z = 1): no",
+                  "finite bound exists; it saturates and holds at the rail (never wraps),",
+                  "and the anti-windup holds it while the valve is saturated. The nodes",
+                  "after it are bounded from the rail value itself."]
     return lines
 
 

@@ -88,8 +88,9 @@ Exported by `gcs export c` from {origin}.
 - `main.c`, `Makefile`: a reference harness, `ref_um pos_um` lines on stdin,
   `u_uV` lines out.
 - `check_in.txt`, `check_out.txt`: {n_vectors} ticks of the firmware engine's
-  closed-loop run of this controller (5 mm step, then +-150 mm swings; {n_limit}
-  commands on the +-10 V limit) and its valve commands.
+  closed-loop run of this controller on the default simulated plant (5 mm step,
+  then +-150 mm swings; {n_limit} commands on the +-10 V limit) and its valve
+  commands.
 
 ## Build and check
 

@@ -202,7 +202,7 @@ def test_params_json_shortest_float32_and_no_half_set(fwsim) -> None:
     # NaN once reached the IFT and came back as "PARAM_SET FOPID_KP rejected: ... nan"
     (["ift", "--alpha-s", "nan"], "--alpha-s: expected a finite number, got 'nan'"),
     (["ift", "--esyn", "inf"], "--esyn: expected a finite number, got 'inf'"),
-    (["ift", "--max-iter", "0"], "--max-iter: expected a whole number >= 1, got '0'"),
+    (["ift", "--max-runs", "0"], "--max-runs: expected a whole number >= 1, got '0'"),
     (["design", "--esyn", "0,nan"], "--esyn: expected comma-separated finite numbers"),
     (["demo", "--alpha-y", "nan"], "--alpha-y: expected a finite number"),
 ])

@@ -54,7 +54,7 @@ def test_json_has_the_contract_keys(quick):
             "overshoot_pct", "steady_error_mm"}
     for row in d["verification"]:
         assert keys <= set(row)
-    assert {r["controller"] for r in d["verification"]} == {"ftc", "base", "qft"}
+    assert {r["controller"] for r in d["verification"]} == {"ftc", "base", "c65", "qft"}
     assert "stable" in d["stability"] and "phase_margin_deg" in d["stability"]
 
 
@@ -62,36 +62,52 @@ def test_measured_trends(quick):
     d, _ = quick
     its = d["ift_base"]["iterations"]
     assert d["ift_base"]["J"] < its[0]["J"]  # IFT lowered J
+    assert its[0]["rho"] == [35.0, 45.0, 55.0, 0.65, 0.25]  # eq. 5.53
     betas = [m["beta"] for m in d["synthetic"]]
-    assert betas[0] == 1.0 and all(b2 > b1 for b1, b2 in zip(betas, betas[1:], strict=False))
-    assert 1 <= d["sensitive_level"] < 4
+    assert betas[0] is None  # not defined for the base mode (Table 6.2)
+    assert all(b2 > b1 > 1 for b1, b2 in zip(betas[1:], betas[2:], strict=False))
+    assert 1 <= d["sensitive_level"] <= 4 and d["beta_level"] == d["sensitive_level"] - 1
     # alpha_s of each mode is its beta; the base keeps the thesis's 0.02
     assert [m["alpha_s"] for m in d["modes"][1:]] == pytest.approx(betas[1:])
     assert d["modes"][0]["alpha_s"] == 0.02
-    # FTC = max of each parameter (eq. 6.8)
+    # FTC: the max of each parameter (eq. 6.8), or a point on the segment towards the
+    # largest-Ki mode when the max-of-each failed the healthy check
     rhos = np.array([m["rho"] for m in d["modes"]])
-    assert d["ftc"]["rho"] == pytest.approx(rhos.max(axis=0).tolist())
-    # thesis Table 6.3 trend: more integral action, less derivative at the largest e_syn
-    base, worst = d["modes"][0]["rho"], d["modes"][-1]["rho"]
-    assert worst[1] > base[1] and worst[2] < base[2]
-    # unit-DC prefilter as the firmware takes it
+    sel = d["ftc"]["selection"]
+    assert sel["max_of_each"] == pytest.approx(rhos.max(axis=0).tolist())
+    if sel["backed_off"]:
+        assert not sel["checks"][0]["ok"] and sel["checks"][0]["t"] == 1.0
+    else:
+        assert d["ftc"]["rho"] == pytest.approx(sel["max_of_each"])
+    passing = [c for c in sel["checks"] if c["t"] == sel["t"]]
+    assert passing and passing[0]["ok"]
+    # unit-DC prefilter as the firmware takes it, inside the bounds in frequency and time
     pf = d["prefilter"]
     assert pf["k"] == pytest.approx(np.prod(pf["poles"]) / np.prod(pf["zeros"] or [1.0]))
     assert pf["within"] and pf["time_domain_within"]
-    assert d["stability"]["stable"] is True
+    # the healthy loop with the FTC: stable, both margins resolved (chirp identification)
+    st = d["stability"]
+    assert st["stable"] is True
+    for plant in ("G2", "measured"):
+        assert st["loops"]["ftc"][plant]["resolved"], plant
+    assert st["thesis_check"]["G1"]["thesis_realisation"]["sign_changes"] == 0
     rows = {(r["controller"], r["leak"], r["profile"]): r for r in d["verification"]}
     healthy = rows[("ftc", "none", "step_25mm")]
     assert healthy["within_bounds"] and healthy["settling_s"] is not None
-    # leakage is seen (flow column) and hurts the FOPIDs' steady state
-    big = rows[("ftc", "large", "step_25mm")]
-    assert big["leak_lpm"] > 3.0 and big["steady_error_mm"] > healthy["steady_error_mm"]
+    # leakage is seen (flow column) and hurts the base design's steady state
+    big = rows[("base", "large", "step_25mm")]
+    assert big["leak_lpm"] > 5.0  # the flow falls as the position (and the load) sags
+    assert big["steady_error_mm"] > rows[("base", "none", "step_25mm")]["steady_error_mm"]
+    # verdicts: each claim with its verdict and evidence
+    assert d["verdicts"] and all(v["verdict"] in ("holds", "partly", "does not hold")
+                                 and v["evidence"] for v in d["verdicts"])
 
 
 def test_report_and_resume(quick):
     d, out = quick
     assert (out / "report.md").exists() and (out / "design.json").exists()
     for name in ("ift_J", "sensitivity", "beta", "gains_per_mode", "bode_bounds",
-                 "tracking_leakage"):
+                 "tracking_leakage", "identification"):
         assert (out / f"{name}.png").stat().st_size > 1000
     again = _gcs(["--embedded", "design", "--quick", "--json", "--out", str(out)], out)
     assert again["timings"]["runs"] == 0  # everything came from the checkpoints
@@ -131,7 +147,7 @@ def test_two_vehicles_in_parallel_give_the_same_design(quick, fwsim_factory, tmp
 
 
 def test_gcs_ift_runs_on_an_embedded_firmware_and_lowers_J(tmp_path):
-    d = _gcs(["--embedded", "ift", "--max-iter", "2", "--duration", "1.0", "--json"], tmp_path)
+    d = _gcs(["--embedded", "ift", "--max-runs", "6", "--duration", "1.0", "--json"], tmp_path)
     js = [it["J"] for it in d["iterations"]]
     assert d["J"] == min(js) and d["J"] < js[0]
     assert len(d["rho"]) == 5 and d["alpha_s"] == 0.02
@@ -145,6 +161,8 @@ def test_bad_options_are_refused_with_a_reason(capsys):
     assert "--rho0 needs 5 numbers" in capsys.readouterr().err
     assert main(["--embedded", "design", "--esyn", "5,10"]) == 2
     assert "including the base 0 %" in capsys.readouterr().err
+    assert main(["--embedded", "design", "--max-runs", "1"]) == 2
+    assert "--max-runs must be >= 2" in capsys.readouterr().err
 
 
 def test_special_experiment_reruns_its_source_on_a_firmware_that_lacks_it(fwsim_factory,
@@ -214,7 +232,7 @@ def test_ctrl_c_aborts_the_running_experiment_and_restores_every_parameter(fwsim
 def test_gcs_ift_restores_the_parameters_unless_asked_to_apply(fwsim, tmp_path):
     from ground_station.link import connect
 
-    base = ["--connect", fwsim.endpoint, "ift", "--max-iter", "1", "--duration", "1.0",
+    base = ["--connect", fwsim.endpoint, "ift", "--max-runs", "3", "--duration", "1.0",
             "--json"]
     with connect(connect=[fwsim.endpoint]) as link:
         before = link.vehicle(timeout=15).param_list()

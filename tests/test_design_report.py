@@ -5,19 +5,18 @@ from __future__ import annotations
 import numpy as np
 
 from ground_station.design.design_report import format_margins
-from ground_station.design.identification import LoopStability
+from ground_station.design.stability import Margins, margins
 
 
 def test_margins_have_units_and_a_reason_when_not_found():
-    found = LoopStability(12.345, 104.59903960912635, 7.891, 45.6,
-                          np.array([0.5 + 0j]), True).as_dict()
+    found = Margins(12.345, 45.6, 104.59903960912635, 7.891).as_dict()
     assert format_margins(found) == ("gain margin: 12.3 dB at 45.6 rad/s; "
                                      "phase margin: 104.6 deg at 7.89 rad/s")
-    missing = LoopStability(np.inf, 104.59903960912635, 7.891, np.nan,
-                            np.array([0.5 + 0j]), True).as_dict()
+    w = np.logspace(-1, 2, 200)
+    missing = margins(w, 10.0 / (1j * w + 1)).as_dict()  # phase never reaches -180 deg
     text = format_margins(missing)
-    assert text.startswith("gain margin: not found (no -180 deg phase crossing below Nyquist")
-    assert "None" not in text and "phase margin: 104.6 deg" in text
+    assert text.startswith("gain margin: not found (the loop's phase does not reach -180")
+    assert "None" not in text and "phase margin: 95.7 deg" in text
 
 
 def _hand_result():
@@ -27,7 +26,7 @@ def _hand_result():
     return {
         "ift_base": {"iterations": [{"rho": rho[0], "J": j} for j in (2e-6, 1.5e-6, 1e-6)]},
         "synthetic": [{"esyn": e, "rms_d": [1e-6] * 4, "delta": [0.0, -e / 10, -e / 5, 0.1],
-                       "beta": 1 + e / 10} for e in (0.0, 20.0, 50.0)],
+                       "beta": None if e == 0 else 1 + e / 10} for e in (0.0, 20.0, 50.0)],
         "modes": [{"esyn": e, "rho": r} for e, r in zip((0.0, 20.0, 50.0), rho, strict=True)],
         "ftc": {"rho": [max(c) for c in zip(*rho, strict=True)]},
     }
@@ -48,7 +47,8 @@ def _hand_extra():
     y = 0.98 * r_f
     w = np.logspace(np.log10(0.5), np.log10(60.0), 30)
     des = design_prefilter(w, truncated_fourier_response(t, r, y, w))
-    cases = verification_cases([1.0] * 5, [1.0] * 5, Prefilter(1.0, (), ()), quick=True)
+    gains = {"ftc": [1.0] * 5, "base": [1.0] * 5, "c65": [1.0] * 5}
+    cases = verification_cases(gains, Prefilter(1.0, (), ()), quick=True)
     ver = [(c, ExperimentResult(c.spec, {"t": t, "r": r, "r_f": r_f, "y": y}, {}))
            for c in cases if c.controller == "ftc" and c.profile == "alternating"]
     return {"pf_design": des, "verification": ver}, t, r, r_f

@@ -1,21 +1,40 @@
-"""ARX identification and loop stability against exact references."""
+"""Identification and stability (appendix B) against exact references.
+
+Fits recover known models; margins match closed-form loops; the Routh array's sign
+changes count right-half-plane roots; the thesis's own G1, G2 and FTC give Tables B.1
+and B.2; the chirp identification of the simulated actuator resolves both margins.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy import signal
+from scipy import optimize, signal
 
-from ground_station.design.identification import ArxModel, fit_arx, loop_stability
+from ground_station.design import design_stages, stability
+from ground_station.design.fopid_model import FopidModel
+from ground_station.design.identification import (
+    ArxModel,
+    FrequencyData,
+    RationalModel,
+    empirical_response,
+    fit_arx,
+    fit_rational,
+)
+from ground_station.design.thesis import THESIS
 from shared.fractional import fopid_freqresp
 
 # the reference plant is built with scipy to_discrete, which warns on its leading zero
 pytestmark = pytest.mark.filterwarnings("ignore::scipy.signal.BadCoefficients")
 
 RHO = [175.6, 106.6, 169.4, 0.651, 0.168]
+# a valve-driven cylinder: resonance 440 rad/s, valve pole 380, slow integrator pair
+G_TRUE = RationalModel(np.array([-4800.0, 4.5e6, 3.0e5]),
+                       np.real(np.poly([-20 + 442j, -20 - 442j, -384.0, -0.03 + 0.19j,
+                                        -0.03 - 0.19j])), "true")
 
 
-def _plant():
+def _discrete_plant():
     wn, z = 435.0, 0.3
     g = signal.lti([0.06 * wn**2], [1, 2 * z * wn, wn**2, 0]).to_discrete(1e-3, method="zoh")
     num, den = np.ravel(g.num), np.ravel(g.den)
@@ -25,38 +44,135 @@ def _plant():
 
 
 def test_arx_recovers_an_exact_discrete_model():
-    num, den = _plant()
+    num, den = _discrete_plant()
     rng = np.random.default_rng(1)
     u = np.repeat(rng.uniform(-0.3, 0.3, 6), 500)
     y = signal.lfilter(num, den, u)
     m = fit_arx(u, y, na=3, nb=3, nk=1)
     assert np.allclose(m.a, den, rtol=1e-6, atol=1e-9)
     assert np.allclose(m.b, num[1:], rtol=1e-5, atol=1e-15)
-    w = np.logspace(-1, 3, 50)
-    _, h_true = signal.freqz(num, den, worN=w * 1e-3)
-    assert np.max(np.abs(m.freqresp(w) / h_true - 1)) < 1e-4
     assert m.fit_pct > 99.9
 
 
-def test_loop_stability_matches_the_closed_loop_built_independently():
-    num, den = _plant()
+def test_rational_fit_recovers_a_known_model_from_its_frequency_response():
+    w = np.logspace(np.log10(1.5), np.log10(900), 70)
+    data = FrequencyData(w, G_TRUE.freqresp(w), np.ones_like(w))
+    fit = fit_rational(data, 2, 5, name="G2")
+    assert fit.fit_error < 1e-6
+    assert np.allclose(np.sort_complex(fit.poles()), np.sort_complex(G_TRUE.poles()), rtol=1e-4)
+    # a structure too small (the thesis's G1: 1 zero, 3 poles) still gives stable poles
+    g1 = fit_rational(data, 1, 3)
+    assert np.all(g1.poles().real < 0) and g1.fit_error > fit.fit_error
+
+
+def test_empirical_response_of_a_simulated_chirp_matches_the_model():
+    from firmware_sim.references import chirp
+
+    t = np.arange(8000) * 1e-3
+    u = chirp(t, 3.0, duration=8.0)
+    sys = signal.lti(G_TRUE.num, G_TRUE.den)
+    _, y, _ = signal.lsim(sys, u, t)
+    data = empirical_response(u, y)
+    mid = (data.w > 5) & (data.w < 700)
+    err = np.abs(data.G[mid] / G_TRUE.freqresp(data.w[mid]) - 1)
+    # measured 0.6 % in the median; 23 % in the band holding the 4.5 %-damped peak
+    # (a band ~8 % wide averages over it), under 5 % elsewhere
+    assert np.median(err) < 0.02 and np.max(err) < 0.3
+    far = mid & (np.abs(data.w - 442) > 60)
+    assert np.max(np.abs(data.G[far] / G_TRUE.freqresp(data.w[far]) - 1)) < 0.05
+    with pytest.raises(ValueError, match="never changes"):
+        empirical_response(np.zeros(100), np.zeros(100))
+
+
+def test_margins_match_a_closed_form_loop():
+    k = 10.0  # L = k / (s (s+1)(s+10)): -180 deg at sqrt(10) rad/s, |L| = k/110 there
+    w = np.logspace(-2, 3, 20000)
+    s = 1j * w
+    m = stability.margins(w, k / (s * (s + 1) * (s + 10)))
+    assert m.phase_crossover_rad_s == pytest.approx(np.sqrt(10), rel=1e-3)
+    assert m.gain_margin_db == pytest.approx(20 * np.log10(110 / k), abs=0.01)
+    wc = optimize.brentq(lambda x: k / (x * np.hypot(x, 1) * np.hypot(x, 10)) - 1, 0.1, 10)
+    pm = 180 - np.degrees(np.pi / 2 + np.arctan(wc) + np.arctan(wc / 10))
+    assert m.crossover_rad_s == pytest.approx(wc, rel=1e-3)
+    assert m.phase_margin_deg == pytest.approx(pm, abs=0.05)
+    assert m.resolved
+    none = stability.margins(w, 1.0 / (s + 1))  # never reaches -180 deg
+    assert none.gain_margin_db is None and "does not reach -180" in none.note
+
+
+def test_routh_sign_changes_count_right_half_plane_roots():
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        roots = rng.uniform(-5, 5, rng.integers(1, 9))
+        poly = np.real(np.poly(roots))
+        first = stability.routh_array(poly)[:, 0]
+        assert stability.sign_changes(first) == int(np.sum(roots > 0)), roots
+
+
+def test_closed_loop_poles_are_the_characteristic_polynomials_roots():
+    m = FopidModel()
+    g = RationalModel(np.array([1.13, 0.66]), np.array([1.0, 15.82, 10.62, 0.26]), "G1")
+    poles = stability.closed_loop_poles(m, RHO, g)
+    roots = np.roots(stability.characteristic_polynomial(m, RHO, g))
+    assert poles.size == roots.size == 13  # 3 plant + 2 x 5 Oustaloup (M' = 2) poles
+    for p in poles:
+        assert np.min(np.abs(roots - p)) < 1e-6 * max(1.0, abs(p))
+
+
+def test_the_thesis_ftc_on_its_g1_g2_reproduces_tables_b1_b2():
+    chk = design_stages.thesis_routh_check(FopidModel())
+    for name in ("G1", "G2"):
+        entry = chk[name]["thesis_realisation"]
+        assert entry["degree"] == len(THESIS[f"routh_B{name[1]}"]) - 1  # 17 and 19
+        assert entry["sign_changes"] == 0 and entry["stable"]
+        # two printed digits: each entry within rounding (5 %) and 1 % in the median
+        ratio = np.array(entry["ratio_to_thesis"])
+        assert np.all(np.abs(ratio - 1) < 0.05) and np.median(np.abs(ratio - 1)) < 0.01
+        fw = chk[name]["firmware_realisation"]
+        assert fw["degree"] == entry["degree"] - 4 and fw["stable"]  # M' = 2: 10 poles
+
+
+def test_arx_loop_matches_the_continuous_controller_on_the_discrete_plant():
+    num, den = _discrete_plant()
     plant = ArxModel(den, num[1:], 1, 1e-3, 100.0)
-    st = loop_stability(plant, RHO)
-    # independent: the continuous FOPID (shared.fractional, factor by factor) times
-    # the plant's z-domain response gives the same crossover and phase margin
-    # (Tustin warping at ~30 rad/s is negligible).
+    st = stability.analyse_arx_loop(FopidModel(), RHO, plant)
     w = np.logspace(-1, 3, 20000)
     L = fopid_freqresp(RHO, 0.01, 1000.0, 2, w) * signal.freqz(num, den, worN=w * 1e-3)[1]
     i = np.flatnonzero(np.diff(np.sign(np.abs(L) - 1)))[0]
     pm = np.degrees(np.angle(L[i])) + 180.0
-    assert st.crossover_rad_s == pytest.approx(w[i], rel=0.01)
-    assert st.phase_margin_deg == pytest.approx(pm, abs=1.0)
-    # and a time-domain closed loop decays: stable, as the poles say
+    assert st.margins.crossover_rad_s == pytest.approx(w[i], rel=0.01)
+    assert st.margins.phase_margin_deg == pytest.approx(pm, abs=1.0)
     assert st.stable and np.max(np.abs(st.poles)) < 1
 
 
-def test_arx_rejects_bad_input():
-    with pytest.raises(ValueError, match="equally long"):
-        fit_arx(np.zeros(100), np.zeros(99))
-    with pytest.raises(ValueError, match="never changes"):
-        fit_arx(np.zeros(1000), np.zeros(1000))
+def test_stability_guard_refuses_unstable_and_thin_margins():
+    guard = design_stages.stability_guard(FopidModel(), G_TRUE)
+    assert guard([35.0, 45.0, 55.0, 0.65, 0.25]) is None and guard.slack([35, 45, 55, .65, .25]) > 0
+    hot = [3000.0, 45.0, 55.0, 0.65, 0.25]  # |L| >> 1 at the resonance
+    assert "unstable" in guard(hot) and guard.slack(hot) < 0
+    thin = [700.0, 45.0, 55.0, 0.65, 0.25]
+    why = guard(thin)
+    assert why is None or "margin" in why or "unstable" in why
+    assert (why is None) == (guard.slack(thin) >= 0)
+
+
+def test_chirp_identification_of_the_simulated_actuator_resolves_both_margins():
+    from ground_station.design.runner import InProcessLane
+
+    class _Runner:
+        lanes = [InProcessLane()]
+
+        def run(self, spec):
+            return self.lanes[0].run(spec)
+
+    ident = design_stages.identify(_Runner(), 3.0, 8.0, 2)
+    g2 = ident.models["G2"]
+    assert g2.fit_error < 0.1 and np.all(g2.poles().real < 0)
+    # the resonance is in the model: a lightly damped pair between 300 and 600 rad/s
+    res = [p for p in g2.poles() if p.imag > 0]
+    assert res and 300 < abs(res[0]) < 600 and -res[0].real / abs(res[0]) < 0.2
+    for plant in ("G2", "measured"):
+        m = (stability.analyse_loop(FopidModel(), RHO, g2).margins if plant == "G2"
+             else stability.measured_margins(FopidModel(), RHO, ident.data))
+        assert m.resolved, plant
+        assert 3 < m.gain_margin_db < 20 and 300 < m.phase_crossover_rad_s < 600

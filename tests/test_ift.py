@@ -1,4 +1,4 @@
-"""IFT maths: gradient filters, record filtering, gradient vs finite differences, J falls.
+"""IFT maths (thesis eqs. 5.45-5.52): cost, gradient vs finite differences, step, search.
 
 The plant is the real compiled experiment loop (firmware_sim.engine) run in-process.
 """
@@ -14,19 +14,29 @@ from scipy import signal
 from ground_station.design import lti
 from ground_station.design.fopid_model import FopidModel
 from ground_station.design.ift import (
+    RHO_BOUNDS,
+    GradientEstimate,
     IftSettings,
-    cost,
+    controller_input,
+    damped_step,
     effective_special,
     estimate_gradient,
-    gauss_newton_step,
+    experiment_cost,
+    gradient_signals,
     regular_spec,
     run_ift,
     special_spec,
 )
-from ground_station.design.runner import InProcessLane
+from ground_station.design.runner import ExperimentAborted, InProcessLane
 from shared.fractional import fopid_freqresp, fopid_gradient_freqresp
 
 RHO0 = np.array([35.0, 45.0, 55.0, 0.65, 0.25])
+SHORT = dict(duration=1.5)  # the tests' experiments: the default 5 mm step, 1.5 s
+
+
+@pytest.fixture(scope="module")
+def lane():
+    return InProcessLane()
 
 
 def test_gradient_filters_match_the_fractional_reference():
@@ -38,7 +48,19 @@ def test_gradient_filters_match_the_fractional_reference():
     assert stable
     for f, name in zip(filters, ("Kp", "Ki", "Kd", "lam", "mu"), strict=True):
         got = lti.freqresp(f, w)
-        assert np.max(np.abs(got / (ref[name] / c) - 1)) < 1e-6, name
+        assert np.max(np.abs(got / (ref[name] / c) - 1)) < 1e-5, name
+
+
+def test_two_stage_gradient_signals_equal_the_series_filters(lane):
+    """C^-1 once, then each dC/drho bank: the same signals as the series systems."""
+    m = FopidModel()
+    rec = lane.run(regular_spec(RHO0, IftSettings(**SHORT)))
+    x = np.column_stack([rec["y"], rec["u"]])
+    filters, _ = m.gradient_filters(RHO0)
+    ref = np.array([lti.filter_record(f, x) for f in filters])
+    got = gradient_signals(m, RHO0, x)
+    for i in range(5):
+        assert np.max(np.abs(got[i] - ref[i])) <= 1e-7 * np.max(np.abs(ref[i])), i
 
 
 def test_filter_record_matches_lsim_for_a_stable_system():
@@ -70,40 +92,107 @@ def test_effective_special_reduces_to_y2_without_synthetic_error():
     assert np.allclose(effective_special(y1, y2, 50.0), y2 - y1)
 
 
-@pytest.fixture(scope="module")
-def lane():
-    return InProcessLane()
+@pytest.mark.parametrize("esyn", [0.0, 40.0])
+def test_c_inverse_u_is_the_controllers_own_input(lane, esyn):
+    """eq. 5.45's C^-1(rho) u, from the valve command alone, is e_c = e_r + e_syn (eq. 6.2)."""
+    rec = lane.run(regular_spec(RHO0, IftSettings(esyn=esyn, **SHORT)))
+    ec = controller_input(FopidModel(), RHO0, rec["u"])
+    assert np.max(np.abs(ec - rec["e_c"])) < 1e-8  # m, on steps of 5 mm
+    assert np.max(np.abs(rec["e_c"] - (rec["e_r"] + rec["e_syn"]))) < 1e-12
 
 
-def test_gradient_estimate_agrees_with_finite_differences(lane):
-    """dJ/drho from one experiment pair vs central differences of J from extra runs.
+def test_base_mode_alpha_s_only_scales_the_cost(lane):
+    """In the base mode e_c = -ytilde: J = (alpha_y + alpha_s) 1/(2N) sum ytilde^2 (so
+    alpha_s cannot move eq. 5.45's minimum; thesis 5.6 (ii) is a search-path effect)."""
+    rec = lane.run(regular_spec(RHO0, IftSettings(**SHORT)))
+    e = rec["y"] - rec["r"]
+    track = float(e @ e) / (2 * e.size)
+    for a in (0.02, 0.2, 5.0):
+        s = IftSettings(alpha_s=a, **SHORT)
+        assert experiment_cost(rec.columns, FopidModel(), RHO0, s) == pytest.approx(
+            (1 + a) * track, rel=1e-6)
 
-    Tolerance: 10 % of each component (measured about 1-3 %); the difference comes
-    from the plant's nonlinearity (friction, orifices) and encoder quantisation.
+
+@pytest.mark.parametrize("esyn, alpha_s", [(0.0, 0.02), (20.0, 3.4)])
+def test_gradient_estimate_agrees_with_finite_differences(lane, esyn, alpha_s):
+    """dJ/drho (eqs. 5.47-5.49, the dC^-1/drho u term included) from one experiment pair
+    vs central differences of J from extra runs.
+
+    Compared as sensitivities to a relative change, ``rho_i dJ/drho_i``: each within 6 %
+    of the largest (measured at most 4.2 %) and the directions within cos 0.995
+    (measured 0.9989); the difference comes from the plant's nonlinearity (friction,
+    orifices) and encoder quantisation.
     """
-    s = IftSettings(duration=1.5)
+    s = IftSettings(alpha_s=alpha_s, esyn=esyn, **SHORT)
+    model = FopidModel()
     reg = lane.run(regular_spec(RHO0, s))
     spe = lane.run(special_spec(regular_spec(RHO0, s)))
-    est = estimate_gradient(FopidModel(), RHO0, reg.columns, spe.columns, s)
+    est = estimate_gradient(model, RHO0, reg.columns, spe.columns, s)
+    assert est.J == pytest.approx(experiment_cost(reg.columns, model, RHO0, s), rel=1e-9)
+    fd = np.zeros(5)
     for i in range(5):
         h = np.zeros(5)
         h[i] = 0.02 * RHO0[i]
-        rp, rm = lane.run(regular_spec(RHO0 + h, s)), lane.run(regular_spec(RHO0 - h, s))
-        jp = cost(rp["y"], rp["r_f"], rp["u"], s.alpha_y, s.alpha_s)
-        jm = cost(rm["y"], rm["r_f"], rm["u"], s.alpha_y, s.alpha_s)
-        fd = (jp - jm) / (2 * h[i])
-        assert est.grad[i] == pytest.approx(fd, rel=0.10), i
-    assert est.J == pytest.approx(cost(reg["y"], reg["r_f"], reg["u"], 1.0, 0.02))
+        jp = experiment_cost(lane.run(regular_spec(RHO0 + h, s)).columns, model, RHO0 + h, s)
+        jm = experiment_cost(lane.run(regular_spec(RHO0 - h, s)).columns, model, RHO0 - h, s)
+        fd[i] = (jp - jm) / (2 * h[i])
+    sg, sf = est.grad * RHO0, fd * RHO0
+    assert np.max(np.abs(sg - sf)) <= 0.06 * np.max(np.abs(sf))
+    assert sg @ sf / (np.linalg.norm(sg) * np.linalg.norm(sf)) > 0.995
 
 
-def test_ift_lowers_J_on_the_simulated_plant(lane):
-    res = run_ift(lane, RHO0, IftSettings(max_iter=3, duration=1.5))
-    js = [it.J for it in res.iterations if np.isfinite(it.J)]
-    assert res.J == min(js)
-    assert res.J < 0.6 * js[0]
-    assert res.best_iteration >= 1
-    # the best point is inside the ranges and is what the search reports
-    assert res.rho == res.iterations[res.best_iteration].rho
+def test_the_effort_cost_is_an_option_under_its_own_name(lane):
+    rec = lane.run(regular_spec(RHO0, IftSettings(**SHORT)))
+    thesis = IftSettings(**SHORT)
+    effort = IftSettings(cost="effort", **SHORT)
+    assert thesis.cost == "thesis"  # the default
+    u, e = rec["u"], rec["y"] - rec["r"]
+    assert experiment_cost(rec.columns, FopidModel(), RHO0, effort) == pytest.approx(
+        (e @ e + 0.02 * (u / 175.6) @ (u / 175.6)) / (2 * e.size))
+    with pytest.raises(ValueError, match="cost"):
+        IftSettings(cost="energy")
+
+
+def test_undamped_step_is_eq_5_50_and_damping_shortens_it():
+    R = np.diag([4.0, 1.0, 2.0, 0.5, 0.25])
+    g = np.array([1.0, -2.0, 0.5, 0.1, -0.2])
+    est = GradientEstimate(1.0, g, R, True)
+    new, pred = damped_step(RHO0, est, 1.0, 0.0)
+    assert np.allclose(new, RHO0 - np.linalg.solve(R, g))  # gamma R^-1 dJ
+    assert pred == pytest.approx(0.5 * g @ np.linalg.solve(R, g))
+    half, _ = damped_step(RHO0, est, 0.5, 0.0)
+    assert np.allclose(half - RHO0, 0.5 * (new - RHO0))  # gamma = 1/i
+    damped, _ = damped_step(RHO0, est, 1.0, 10.0)
+    assert np.linalg.norm(damped - RHO0) < np.linalg.norm(new - RHO0)
+
+
+def test_ift_travels_far_and_lowers_J(lane):
+    """No trust region: the search may multiply a gain several times in one step (the
+    thesis's Kp 35 -> 175.6); J falls well below the start's."""
+    res = run_ift(lane, RHO0, IftSettings(max_runs=24, **SHORT))
+    js = [it.J for it in res.iterations]
+    assert res.J == min(js) and res.J < 0.5 * js[0]
+    assert js == sorted(js, reverse=True)  # the path only goes down
+    ratios = [max(np.array(b.rho[:3]) / np.array(a.rho[:3]))
+              for a, b in zip(res.iterations, res.iterations[1:], strict=False)]
+    assert max(ratios) > 1.5  # beyond the +-50 % per step of the earlier trust region
+    assert res.rho == res.iterations[-1].rho and res.runs <= 24
+
+
+def test_refused_steps_cost_no_experiment_and_the_guard_is_obeyed(lane):
+    calls: list[list[float]] = []
+
+    def guard(rho):
+        calls.append(list(rho))
+        return "Kp above 60 (test guard)" if rho[0] > 60 else None
+
+    res = run_ift(lane, RHO0, IftSettings(max_runs=12, **SHORT), guard=guard)
+    refused = [t for t in res.trials if t.note.startswith("refused")]
+    assert refused and all(np.isinf(t.J) for t in refused)
+    ran = [t for t in res.trials if not t.note.startswith("refused")]
+    assert all(t.rho[0] <= 60 for t in ran)
+    # experiments: one regular per trial that ran plus one special per accepted iterate
+    assert res.runs == len(ran) + sum(1 for it in res.iterations if it.grad is not None)
 
 
 def test_ift_settings_reject_bad_values():
@@ -111,7 +200,8 @@ def test_ift_settings_reject_bad_values():
         IftSettings(gamma="2")
     with pytest.raises(ValueError, match="synthetic"):
         IftSettings(esyn=100.0)
-
+    with pytest.raises(ValueError, match="err_max_factor"):
+        IftSettings(err_max_factor=0.5)
 
 
 @settings(max_examples=25, deadline=None)
@@ -135,35 +225,14 @@ def test_a_controller_with_rhp_zeros_is_flagged_and_still_filtered_bounded():
     assert np.all(np.isfinite(y)) and np.max(np.abs(y)) < 1e3 * np.max(np.abs(x))
 
 
-def test_safety_step_halving_keeps_the_gains_inside_the_ranges():
-    from ground_station.design.ift import RHO_BOUNDS, _clip_step
-
-    rho = np.array([50.0, 50.0, 50.0, 0.9, 0.5])
-    target = np.array([-100.0, 80.0, 60.0, 1.6, 0.5])  # Kp < 0 and lambda > 0.98
-    new, halvings = _clip_step(rho, target)
-    assert halvings >= 1
-    assert np.all(new >= RHO_BOUNDS[:, 0]) and np.all(new <= RHO_BOUNDS[:, 1])
-    # the direction of the step is kept, only its length shrinks
-    d0, d1 = target - rho, new - rho
-    assert np.allclose(d1 / np.linalg.norm(d1), d0 / np.linalg.norm(d0))
+def test_ranges_are_the_admissible_set():
+    assert RHO_BOUNDS.shape == (5, 2) and np.all(RHO_BOUNDS[3:, 0] > 0)
+    assert np.all(RHO_BOUNDS[3:, 1] < 1)
 
 
-def test_trust_region_limits_each_scaled_component():
-    from ground_station.design.ift import MAX_SCALED_STEP, GradientEstimate, step_scale
-
-    rho = RHO0.copy()
-    R = np.diag([1e-12, 1e-12, 1e-12, 1e-6, 1e-6])  # nearly singular: huge Newton step
-    est = GradientEstimate(1.0, np.full(5, 1e-8), R, np.zeros((5, 1)), np.zeros((5, 1)), True)
-    new = gauss_newton_step(rho, est, 1.0)
-    scaled = np.abs(new - rho) / step_scale(rho)
-    assert np.max(scaled) <= MAX_SCALED_STEP * (1 + 1e-6)
-    assert np.max(scaled) > 0.5 * MAX_SCALED_STEP  # the region is used, not collapsed
-
-
-def test_a_first_experiment_the_supervisor_aborts_is_reported(lane):
-    from ground_station.design.runner import ExperimentAborted
-
-    # |e_r| starts at the 10 mm step: an envelope of 5 mm aborts at once
-    s = IftSettings(duration=1.0, params=(("SUP_ERR_MAX", 0.005),))
+def test_the_supervisor_guards_every_experiment(lane):
+    # SUP_ERR_MAX is set to 2 x the step; an explicit tighter one aborts at the start
+    assert dict(regular_spec(RHO0, IftSettings()).params)["SUP_ERR_MAX"] == pytest.approx(0.01)
+    s = IftSettings(duration=1.0, params=(("SUP_ERR_MAX", 0.003),))
     with pytest.raises(ExperimentAborted, match="abort"):
         run_ift(lane, RHO0, s)

@@ -43,10 +43,17 @@ def add_design_options(p: argparse.ArgumentParser, default_out: str) -> None:
                    help="IFT start (default the thesis's 35,45,55,0.65,0.25)")
     p.add_argument("--alpha-y", type=common.finite_arg, help="IFT output weight (default 1)")
     p.add_argument("--alpha-s", type=common.finite_arg,
-                   help="IFT control weight, base design (0.02)")
+                   help="IFT robustness weight of eq. 5.45, base design (0.02)")
+    p.add_argument("--cost", choices=("thesis", "effort"),
+                   help="IFT cost: eq. 5.45 as the thesis writes it (default) or the effort-"
+                        "weighted variant")
     p.add_argument("--gamma", choices=("1", "1/i"), help="IFT step size (default 1)")
-    p.add_argument("--max-iter", type=common.count_arg,
-                   help="IFT iterations of the base design (3)")
+    p.add_argument("--max-runs", type=common.count_arg,
+                   help="experiments of the base design's IFT (30; each mode: 14)")
+    p.add_argument("--reference", action="store_true",
+                   help="also run the derivative-free reference (Nelder-Mead on the same cost, "
+                        "in-process, base and largest e_syn mode; ~300 runs each) and verify "
+                        "its FTC")
     p.add_argument("--out", default=default_out, metavar="DIR",
                    help=f"report folder (default {default_out})")
     p.add_argument("--state", metavar="DIR", help="checkpoint folder (default OUT/state)")
@@ -80,11 +87,16 @@ def settings_from_args(args: argparse.Namespace):
         if len(args.rho0) != 5:
             raise GcsError(f"--rho0 needs 5 numbers Kp,Ki,Kd,lambda,mu, got {len(args.rho0)}")
         kw["rho0"] = tuple(args.rho0)
-    for opt in ("alpha_y", "alpha_s", "gamma", "max_iter"):
+    for opt in ("alpha_y", "alpha_s", "gamma", "cost"):
         if getattr(args, opt, None) is not None:
             kw[opt] = getattr(args, opt)
-    if kw.get("max_iter") is not None and kw["max_iter"] < 1:
-        raise GcsError(f"--max-iter must be >= 1, got {kw['max_iter']}")
+    if getattr(args, "max_runs", None) is not None:
+        if args.max_runs < 2:
+            raise GcsError(f"--max-runs must be >= 2 (an IFT step needs two experiments), "
+                           f"got {args.max_runs}")
+        kw["base_max_runs"] = args.max_runs
+    if getattr(args, "reference", False):
+        kw["reference"] = True
     if args.quick:
         return DesignSettings.quick_settings(**kw)
     return DesignSettings(**kw)
@@ -106,60 +118,19 @@ def _vehicles(link: Any, args: argparse.Namespace) -> list[Any]:
 
 
 def render(data: dict[str, Any]) -> None:
-    """Thesis-style tables with the thesis's figures beside the simulated ones."""
+    """The verdicts, then every thesis table with the thesis's figures beside ours."""
     from rich.console import Console
-    from rich.table import Table
 
     from ground_station.cli.common import table
-    from ground_station.design.design_report import format_margins
-    from ground_station.design.prefilter_design import THESIS_PREFILTER, format_tf
-    from ground_station.design.verification import bounds_cell
+    from ground_station.design import design_tables
+    from ground_station.report import format_cell
 
     con = Console()
-    th = data["thesis"]
-    f = lambda v: "-" if v is None else f"{v:.4g}"  # noqa: E731
-    t = Table(title="IFT base design (thesis Table 5.2)")
-    for c in ("it", "Kp", "Ki", "Kd", "lambda", "mu", "J"):
-        t.add_column(c)
-    for i, it in enumerate(data["ift_base"]["iterations"]):
-        t.add_row(str(i), *[f(x) for x in it["rho"]], f(it["J"]))
-    t.add_row("thesis", *[f(x) for x in th["ift_base_rho"]], f(th["ift_base_J"]))
-    con.print(t)
-    t = Table(title=f"synthetic errors: delta % per level, beta (thesis Tables 6.1, 6.2); "
-                    f"sensitive level d{data['sensitive_level']}")
-    t.add_column("e_syn %")
-    nl = len(data["synthetic"][0]["delta"])
-    for j in range(nl):
-        t.add_column(f"Δd{j + 1} %")
-    t.add_column("beta")
-    for m in data["synthetic"]:
-        t.add_row(f(m["esyn"]), *[f(x) for x in m["delta"]], f(m["beta"]))
-    con.print(t)
-    con.print(f"thesis: d4 change {th['d4_delta_pct'][0]}..{th['d4_delta_pct'][1]} %, "
-              f"beta {th['beta'][0]}..{th['beta'][1]}")
-    t = Table(title="per-mode designs (thesis Table 6.3) and FTC (eq. 6.8)")
-    for c in ("e_syn %", "alpha_s", "Kp", "Ki", "Kd", "lambda", "mu"):
-        t.add_column(c)
-    for m in data["modes"]:
-        t.add_row(f(m["esyn"]), f(m["alpha_s"]), *[f(x) for x in m["rho"]])
-    t.add_row("FTC", "", *[f(x) for x in data["ftc"]["rho"]])
-    t.add_row("FTC thesis", "", *[f(x) for x in th["ftc_rho"]])
-    con.print(t)
-    pf = data["prefilter"]
-    con.print(f"prefilter {format_tf(pf['k'], pf['zeros'], pf['poles'])} "
-              f"(within bounds {pf['within']}, time domain {pf['time_domain_within']}); "
-              f"thesis {format_tf(*THESIS_PREFILTER)}")
-    st = data["stability"]
-    con.print(f"healthy loop (identified plant): {format_margins(st)}; stable {st['stable']}")
-    # two-line headers keep the table inside 80 columns (piped output)
-    t = table("verification (thesis 6.5, app. A; OS: overshoot; no:U/L: outside T_U/T_L)",
-              ("ctrl", "leak", "L/min", "profile", "within\nbounds", "settle\ns", "OS\n%",
-               "steady\nmm"))
-    for r in data["verification"]:
-        t.add_row(r["controller"], r["leak"], f(r["leak_lpm"]), r["profile"],
-                  bounds_cell(r, short=True), f(r["settling_s"]), f(r["overshoot_pct"]),
-                  f(r["steady_error_mm"]))
-    con.print(t)
+    for title, header, rows in design_tables.all_tables(data):
+        t = table(title, header)
+        for row in rows:
+            t.add_row(*[format_cell(c) for c in row])
+        con.print(t)
     tm = data["timings"]
     con.print(f"wall {tm['wall_s']:.1f} s (experiments {tm['experiments_s']:.1f} s, downloads "
               f"{tm['downloads_s']:.1f} s); {tm['runs']} runs, {tm['cached']} from checkpoints")

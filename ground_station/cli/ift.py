@@ -1,9 +1,12 @@
 """``gcs ift``: Iterative Feedback Tuning of the FOPID on the current plant (thesis 5.4).
 
-Each iteration runs a regular experiment (step) and the special experiment
-(profile 5, reference r - y of the regular one) on the firmware, estimates the
-gradient of J through the filters C^-1 dC/drho and takes a Gauss-Newton step;
-stops at the first rise of J and keeps the best. ``--apply`` uploads the result.
+First an open-loop chirp identifies the plant (appendix B's experiment), so that every
+IFT experiment is checked on the identified model before it runs (``--no-guard``
+skips it; the firmware's supervisor guards every run either way). Each iteration runs
+a regular experiment (step) and the special experiment (profile 5, reference r - y of
+the regular one), estimates the gradient of eq. 5.45 through the filters C^-1 dC/drho
+and takes the Gauss-Newton step of eq. 5.50 (Levenberg-Marquardt damped when it fails).
+``--apply`` uploads the best gains.
 """
 
 from __future__ import annotations
@@ -27,14 +30,19 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="start (default the thesis's 35,45,55,0.65,0.25)")
     p.add_argument("--alpha-y", type=common.finite_arg, default=1.0, help="output weight (1)")
     p.add_argument("--alpha-s", type=common.finite_arg, default=0.02,
-                   help="control weight (0.02)")
+                   help="robustness weight of eq. 5.45 (0.02)")
+    p.add_argument("--cost", choices=("thesis", "effort"), default="thesis",
+                   help="eq. 5.45 as written (default) or the effort-weighted variant")
     p.add_argument("--esyn", type=common.finite_arg, default=0.0, help="synthetic error %% (0)")
     p.add_argument("--gamma", choices=("1", "1/i"), default="1", help="step size (1)")
-    p.add_argument("--max-iter", type=common.count_arg, default=4, help="iterations (4)")
-    p.add_argument("--amplitude", type=common.finite_arg, default=0.010,
-                   help="step size, m (0.010)")
-    p.add_argument("--duration", type=common.finite_arg, default=1.5,
-                   help="experiment length, s (1.5)")
+    p.add_argument("--max-runs", type=common.count_arg, default=40,
+                   help="experiment budget (40)")
+    p.add_argument("--amplitude", type=common.finite_arg, default=0.005,
+                   help="step size, m (0.005)")
+    p.add_argument("--duration", type=common.finite_arg, default=4.0,
+                   help="experiment length, s (4)")
+    p.add_argument("--no-guard", action="store_true",
+                   help="no identification, no model check before each experiment")
     p.add_argument("--apply", action="store_true", help="upload the best gains afterwards")
     p.add_argument("--state", metavar="DIR", help="checkpoint folder (none by default)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -50,7 +58,7 @@ def _render(data: dict[str, Any]) -> None:
                     f"e_syn {data['esyn']} %): {data['stop_reason']}")
     for c in ("it", "Kp", "Ki", "Kd", "lambda", "mu", "J", "note"):
         t.add_column(c)
-    for i, it in enumerate(data["iterations"]):
+    for i, it in enumerate(data["trials"]):
         t.add_row(str(i), *[f"{x:.4g}" for x in it["rho"]], f"{it['J']:.4g}", it["note"])
     Console().print(t)
     Console().print(f"best: {[round(x, 4) for x in data['rho']]} J {data['J']:.4g}")
@@ -62,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     from ground_station.cli.design import _vehicles
     from ground_station.controller_params import gain_params
     from ground_station.design.blas import single_threaded_blas
+    from ground_station.design.design_stages import identify, stability_guard
     from ground_station.design.fopid_model import FopidModel
     from ground_station.design.ift import THESIS_RHO0, IftSettings, run_ift
     from ground_station.design.runner import ExperimentRunner
@@ -70,10 +79,14 @@ def run(args: argparse.Namespace) -> int:
     rho0 = THESIS_RHO0 if args.rho0 is None else tuple(args.rho0)
     if len(rho0) != 5:
         raise GcsError(f"--rho0 needs 5 numbers Kp,Ki,Kd,lambda,mu, got {len(rho0)}")
+    if args.max_runs < 2:
+        raise GcsError(f"--max-runs must be >= 2 (an IFT step needs two experiments), "
+                       f"got {args.max_runs}")
     try:
-        settings = IftSettings(alpha_y=args.alpha_y, alpha_s=args.alpha_s, gamma=args.gamma,
-                               max_iter=args.max_iter, amplitude=args.amplitude,
-                               duration=args.duration, esyn=args.esyn)
+        settings = IftSettings(alpha_y=args.alpha_y, alpha_s=args.alpha_s, cost=args.cost,
+                               gamma=args.gamma, max_runs=args.max_runs,
+                               amplitude=args.amplitude, duration=args.duration,
+                               esyn=args.esyn)
     except ValueError as exc:
         raise GcsError(str(exc)) from None
     with common.open_link(args) as link:
@@ -82,8 +95,13 @@ def run(args: argparse.Namespace) -> int:
         model = FopidModel(float(vehicle.param_get("OUST_WB")),
                            float(vehicle.param_get("OUST_WH")),
                            int(round(float(vehicle.param_get("OUST_M")))))
-        with runner.restoring(), runner.lease() as lane:
-            res = run_ift(lane, rho0, settings, model)
+        with runner.restoring():
+            guard = None
+            if not args.no_guard:
+                ident = identify(runner, 3.0, 8.0, 2)
+                guard = stability_guard(model, ident.guard_model)
+            with runner.lease() as lane:
+                res = run_ift(lane, rho0, settings, model, guard)
         # The experiments left the gains at the last iterate: put every parameter back,
         # then upload the best gains only when asked to.
         runner.restore()

@@ -15,8 +15,6 @@ from typing import Any
 
 import numpy as np
 
-from ground_station.design.prefilter_design import THESIS_PREFILTER, format_tf
-from ground_station.design.verification import bounds_cell
 from ground_station.report import Report
 
 __all__ = ["write_report", "format_margins", "design_figures", "GAIN_UNITS"]
@@ -32,7 +30,7 @@ def format_margins(stb: dict[str, Any]) -> str:
     Parameters
     ----------
     stb : dict
-        ``LoopStability.as_dict()``: ``gain_margin_db``, ``phase_margin_deg``,
+        ``stability.Margins.as_dict()``: ``gain_margin_db``, ``phase_margin_deg``,
         ``crossover_rad_s``, ``phase_crossover_rad_s`` (None when not found) and
         ``gain_margin_note`` (why the gain margin was not found).
 
@@ -116,7 +114,14 @@ def design_figures(result: dict[str, Any], extra: dict[str, Any]) -> dict[str, t
             ax.plot(esyn, [m["delta"][j] for m in syn], "o-", label=f"d{j + 1}")
     with _plot(figs, "beta", "beta per mode (eq. 6.5)", "synthetic error e_syn (%)",
                "beta (-)") as ax:
-        ax.plot(esyn, [m["beta"] for m in syn], "s-")
+        faulty = [m for m in syn if m.get("beta") is not None]  # beta: faulty modes only
+        ax.plot([m["esyn"] for m in faulty], [m["beta"] for m in faulty], "s-", label="ours")
+        th = result.get("thesis", {}).get("table_6_2_beta")
+        if th:
+            from ground_station.design.thesis import ESYN
+
+            ax.plot(ESYN[1:], th[1:], "k^--", label="thesis")
+            ax.legend(fontsize=7)
 
     fig, axes = plt.subplots(1, 5, figsize=(11, 2.8))
     modes = result["modes"]
@@ -159,76 +164,77 @@ def design_figures(result: dict[str, Any], extra: dict[str, Any]) -> dict[str, t
     return figs
 
 
+def _identification_figure(figs: dict[str, tuple[Any, str]], result: dict[str, Any]) -> None:
+    fr = (result.get("identification") or {}).get("frequency_response")
+    if not fr:
+        return
+    import matplotlib.pyplot as plt
+
+    w = np.asarray(fr["w"])
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(5.5, 4.2), sharex=True)
+    ax1.loglog(w, fr["mag"], "k.", ms=3, label="measured (chirp)")
+    ax2.semilogx(w, np.degrees(np.unwrap(np.radians(fr["phase_deg"]))), "k.", ms=3)
+    for name, m in result["identification"]["models"].items():
+        h = np.polyval(m["num"], 1j * w) / np.polyval(m["den"], 1j * w)
+        ax1.loglog(w, np.abs(h), label=f"{name} fit")
+        ax2.semilogx(w, np.degrees(np.unwrap(np.angle(h))))
+    caption = "Open-loop plant G(jw) from the chirp, with the G1 and G2 structure fits"
+    ax1.set_title(caption, fontsize=9)
+    ax1.set_ylabel("|G| (m/V)")
+    ax2.set_ylabel("phase (deg)")
+    ax2.set_xlabel("frequency (rad/s)")
+    ax1.legend(fontsize=7)
+    for ax in (ax1, ax2):
+        ax.grid(True, which="both", alpha=0.3)
+    figs["identification"] = (fig, caption)
+
+
+def _table(rep: Report, table: tuple[str, list[str], list[list[Any]]] | None) -> None:
+    if table is None:
+        return
+    title, header, rows = table
+    rep.section(title)
+    rep.table(header, rows)
+
+
 def write_report(result: dict[str, Any], extra: dict[str, Any], out: str | os.PathLike) -> Path:
-    """Write ``report.md`` and its figures under ``out``; return the report's path."""
-    th = result["thesis"]
-    rep = Report("FTC design: IFT, synthetic errors, FTC, prefilter, verification", out)
+    """Write ``report.md`` and its figures under ``out``; return the report's path.
+
+    Verdicts first, then every thesis table beside ours (:mod:`design.design_tables`),
+    the figures, the full verification table and the run count.
+    """
+    from ground_station.design import design_tables as dt
+
+    rep = Report("FTC design: the thesis's method on the simulated actuator", out)
     figs = design_figures(result, extra)
+    _identification_figure(figs, result)
 
     def figure(name: str) -> None:
         if name in figs:
             fig, caption = figs[name]
             rep.figure(fig, name, caption)
 
-    rep.text("Simulated actuator through the firmware link; thesis figures (real rig) are "
-             "shown beside ours: trends, not digits, are what should agree.")
-
-    ib = result["ift_base"]
-    rep.section("IFT base design (thesis Table 5.2)")
-    rep.table(["iteration", "rho = [Kp, Ki, Kd, lambda, mu]", "J", "note"],
-              [[i, _fmt_rho(it["rho"]), it["J"], it.get("note", "")]
-               for i, it in enumerate(ib["iterations"])])
-    rep.table(["", "rho", "J", "best iteration"],
-              [["simulated", _fmt_rho(ib["rho"]), ib["J"], ib["best_iteration"]],
-               ["thesis", _fmt_rho(th["ift_base_rho"]), th["ift_base_J"],
-                th["ift_best_iteration"]]])
+    rep.text("Simulated actuator through the firmware link; the thesis's figures (real rig) "
+             "are set beside ours. Commands and conventions: docs/design.md.")
+    _table(rep, dt.verdict_table(result))
+    _table(rep, dt.ift_table(result))
     figure("ift_J")
-
-    syn = result["synthetic"]
-    lvl = result["sensitive_level"]
-    rep.section("Synthetic-error campaign (thesis Tables 6.1, 6.2)",
-                f"db8 decomposition of e_r; most sensitive detail level from the data: "
-                f"d{lvl}; beta from a{result['beta_level']}. Thesis: d4 change "
-                f"{th['d4_delta_pct'][0]}..{th['d4_delta_pct'][1]} %, beta "
-                f"{th['beta'][0]}..{th['beta'][1]} over 5..65 %.")
-    nl = len(syn[0]["rms_d"])
-    rep.table(["e_syn %"] + [f"d{j + 1} RMS um" for j in range(nl)]
-              + [f"Δd{j + 1} %" for j in range(nl)] + ["beta"],
-              [[m["esyn"]] + [x * 1e6 for x in m["rms_d"]] + list(m["delta"]) + [m["beta"]]
-               for m in syn])
+    _table(rep, dt.reference_table(result))
+    _table(rep, dt.table_6_1(result))
     figure("sensitivity")
+    _table(rep, dt.table_6_2(result))
     figure("beta")
-
-    rep.section("Per-mode designs and the FTC (thesis Table 6.3, eq. 6.8)")
-    rows = [[m["esyn"], m["alpha_s"], *m["rho"], m["J"]] for m in result["modes"]]
-    rows.append(["FTC", "-", *result["ftc"]["rho"], None])
-    rows.append(["FTC thesis", "-", *th["ftc_rho"], None])
-    rep.table(["e_syn %", "alpha_s", "Kp", "Ki", "Kd", "lambda", "mu", "J"], rows)
+    _table(rep, dt.table_6_3(result))
     figure("gains_per_mode")
-
-    pf = result["prefilter"]
-    rep.section("Prefilter (thesis 6.4, eq. 6.18)",
-                f"simulated: {format_tf(pf['k'], pf['zeros'], pf['poles'])}; "
-                f"thesis: {format_tf(*THESIS_PREFILTER)}. "
-                f"Within bounds (frequency): {pf['within']}; "
-                f"time-domain check: {pf['time_domain_within']}.")
+    _table(rep, dt.prefilter_table(result))
     figure("bode_bounds")
-
-    stb = result["stability"]
-    rep.section("Stability of the healthy loop (appendix B)",
-                f"ARX model from open-loop data (one-step fit {stb['plant']['fit_pct']:.2f} %). "
-                f"FTC: {format_margins(stb)}; largest "
-                f"closed-loop pole radius {stb['max_pole_radius']:.6f}; stable: {stb['stable']}.")
-
-    rep.section("Verification under leakage (thesis 6.5, appendix A, Fig. 6.10)",
-                f"thesis: the FTC held up to about {th['leak_held_lpm']} L/min.")
-    rep.table(["controller", "leak", "L/min", "profile", "within", "settling s",
-               "overshoot %", "steady mm", "aborted"],
-              [[r["controller"], r["leak"], r["leak_lpm"], r["profile"], bounds_cell(r),
-                r["settling_s"], r["overshoot_pct"], r["steady_error_mm"],
-                "yes" if r.get("aborted") else ""] for r in result["verification"]])
+    _table(rep, dt.models_table(result))
+    figure("identification")
+    _table(rep, dt.margins_table(result))
+    _table(rep, dt.routh_table(result))
+    _table(rep, dt.verification_summary_table(result))
+    _table(rep, dt.verification_table(result, short=False))
     figure("tracking_leakage")
-
     tm = result["timings"]
     rep.section("Timings",
                 f"wall {tm['wall_s']:.1f} s; experiments {tm['experiments_s']:.1f} s, downloads "

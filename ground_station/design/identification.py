@@ -1,33 +1,43 @@
-"""Plant identification from open-loop data and the healthy loop's stability (appendix B).
+"""Plant identification from the open-loop chirp (thesis appendix B, eqs. B.1, B.2).
 
 Conventions
 -----------
-* Open-loop record (CTL_MODE 3: the valve command ``u`` is the reference, volts):
-  an ARX model fitted by linear least squares at the record's 1 kHz,
-
-      y_k + a_1 y_{k-1} + ... + a_na y_{k-na} = b_1 u_{k-nk} + ... + b_nb u_{k-nk-nb+1},
-
-  ``G(z) = z^{-nk} B(z^-1) / A(z^-1)``, volts -> metres. The actuator integrates the
-  valve flow, so ``A`` should have a root near z = 1.
-* The controller (Oustaloup-realised FOPID, float64) is discretised by Tustin at the
-  same rate; the loop ``L = C G`` with unit negative feedback gives the gain margin
-  (dB), phase margin (deg), crossover frequency (rad/s) and the closed-loop poles
-  (z-plane; stable when all lie inside the unit circle).
+* Open-loop record (CTL_MODE 3, profile 6: a log sweep 1-1000 rad/s): the valve
+  command ``u`` (V) is the reference, ``y`` the encoder position (m).
+* Empirical frequency response (:func:`empirical_response`): from the velocity
+  ``v = dy/dt`` (differences), whose spectrum has no drift, ``G(jw) = V U* / |U|^2``
+  divided by the difference operator ``(1 - e^{-jwh})/h``, averaged over log-spaced
+  bands, with the coherence of each band.
+* Continuous rational models of the thesis's structures (:func:`fit_rational`):
+  G1 with 1 zero / 3 poles (eq. B.1), G2 with 2 zeros / 5 poles (eq. B.2). The thesis
+  used vector fitting [113]; ours is the Sanathanan-Koerner iteration, the same
+  weighted least-squares fit of ``N(s)/D(s)`` to frequency data (relative error,
+  s scaled by the band's geometric centre), with poles reflected into the left half
+  plane after each pass (as vector fitting does). Polynomials in descending powers.
+* A discrete ARX model at 1 kHz (:func:`fit_arx`) is kept as a third, independent fit:
+  ``y_k + a_1 y_{k-1} + ... = b_1 u_{k-nk} + ...``, ``G(z) = z^-nk B(z^-1)/A(z^-1)``.
 """
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from scipy import signal
 
-from ground_station.design.fopid_model import FopidModel
+__all__ = [
+    "ArxModel",
+    "fit_arx",
+    "FrequencyData",
+    "empirical_response",
+    "RationalModel",
+    "fit_rational",
+    "THESIS_STRUCTURES",
+]
 
-__all__ = ["ArxModel", "fit_arx", "LoopStability", "loop_stability"]
+#: the thesis's model structures (zeros, poles): G1 eq. B.1, G2 eq. B.2
+THESIS_STRUCTURES = {"G1": (1, 3), "G2": (2, 5)}
 
 
 @dataclass(frozen=True)
@@ -63,7 +73,7 @@ class ArxModel:
                 "fit_pct": self.fit_pct, "poles": [[p.real, p.imag] for p in self.poles()]}
 
 
-def fit_arx(u: np.ndarray, y: np.ndarray, na: int = 4, nb: int = 4, nk: int = 1,
+def fit_arx(u: np.ndarray, y: np.ndarray, na: int = 6, nb: int = 6, nk: int = 1,
             dt: float = 1e-3) -> ArxModel:
     """Least-squares ARX fit of ``y`` from ``u`` (see the module docstring).
 
@@ -97,78 +107,128 @@ def fit_arx(u: np.ndarray, y: np.ndarray, na: int = 4, nb: int = 4, nk: int = 1,
     return ArxModel(np.concatenate([[1.0], theta[:na]]), theta[na:], nk, dt, float(fit))
 
 
-@dataclass
-class LoopStability:
-    """Margins and closed-loop poles of the loop ``C G``."""
+@dataclass(frozen=True)
+class FrequencyData:
+    """A measured frequency response: band centres (rad/s), G(jw), coherence."""
 
-    gain_margin_db: float
-    phase_margin_deg: float
-    crossover_rad_s: float
-    phase_crossover_rad_s: float
-    poles: np.ndarray
-    stable: bool
+    w: np.ndarray
+    G: np.ndarray
+    coherence: np.ndarray
+
+    def at(self, w: np.ndarray) -> np.ndarray:
+        """G interpolated (real and imaginary parts, log frequency) at ``w`` in the band."""
+        w = np.asarray(w, float)
+        lw = np.log(self.w)
+        return (np.interp(np.log(w), lw, self.G.real)
+                + 1j * np.interp(np.log(w), lw, self.G.imag))
 
     def as_dict(self) -> dict[str, Any]:
-        def f(x: float) -> float | None:
-            return float(x) if np.isfinite(x) else None
-
-        mags = np.abs(self.poles)
-        return {
-            "gain_margin_db": f(self.gain_margin_db),
-            "phase_margin_deg": f(self.phase_margin_deg),
-            "crossover_rad_s": f(self.crossover_rad_s),
-            "phase_crossover_rad_s": f(self.phase_crossover_rad_s),
-            "max_pole_radius": float(mags.max()) if mags.size else None,
-            "closed_loop_poles": [[float(p.real), float(p.imag)] for p in self.poles],
-            "stable": self.stable,
-            "gain_margin_note": None if np.isfinite(self.gain_margin_db) else
-            "no -180 deg phase crossing below Nyquist in the loop with the identified model",
-        }
+        return {"w": self.w.tolist(), "mag": np.abs(self.G).tolist(),
+                "phase_deg": np.degrees(np.angle(self.G)).tolist(),
+                "coherence": self.coherence.tolist()}
 
 
-def _controller_dss(model: FopidModel, rho: Sequence[float], dt: float):
-    C = model.controller(rho)
-    return signal.cont2discrete((C.A, C.B, C.C, np.array([[C.D]])), dt, method="bilinear")[:4]
+def empirical_response(u: np.ndarray, y: np.ndarray, dt: float = 1e-3,
+                       band: tuple[float, float] = (1.5, 900.0),
+                       n_bands: int = 70) -> FrequencyData:
+    """G(jw) from an open-loop record, band-averaged (see the module docstring).
+
+    Raises
+    ------
+    ValueError
+        On mismatched lengths or an input that never moves.
+    """
+    u = np.asarray(u, float).ravel()
+    y = np.asarray(y, float).ravel()
+    if u.size != y.size or u.size < 16:
+        raise ValueError(f"u and y must be equally long (>= 16), got {u.size} and {y.size}")
+    if np.ptp(u) == 0:
+        raise ValueError("the input never changes: the plant cannot be identified")
+    v = np.diff(y, prepend=y[0]) / dt
+    V, U = np.fft.rfft(v), np.fft.rfft(u)
+    w = 2 * np.pi * np.fft.rfftfreq(u.size, dt)
+    D = (1.0 - np.exp(-1j * w * dt)) / dt
+    edges = np.logspace(np.log10(band[0]), np.log10(band[1]), n_bands + 1)
+    wc, G, coh = [], [], []
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        sel = (w >= lo) & (w < hi)
+        if not np.any(sel):
+            continue
+        suv = np.sum(V[sel] * np.conj(U[sel]))
+        suu, svv = np.sum(np.abs(U[sel]) ** 2), np.sum(np.abs(V[sel]) ** 2)
+        if suu <= 0 or svv <= 0:
+            continue
+        wc.append(float(np.exp(np.mean(np.log(w[sel])))))
+        G.append(suv / suu / np.mean(D[sel]))
+        coh.append(float(abs(suv) ** 2 / (suu * svv)))
+    if len(wc) < 4:
+        raise ValueError(f"the record resolves only {len(wc)} bands in {band} rad/s")
+    return FrequencyData(np.array(wc), np.array(G), np.array(coh))
 
 
-def loop_stability(plant: ArxModel, rho: Sequence[float], model: FopidModel | None = None,
-                   w: np.ndarray | None = None) -> LoopStability:
-    """Gain/phase margins and closed-loop poles of the FOPID ``rho`` on ``plant``."""
-    model = model or FopidModel()
-    dt = plant.dt
-    Ac, Bc, Cc, Dc = _controller_dss(model, rho, dt)
-    num, den = plant.tf()
-    with warnings.catch_warnings():
-        # the leading zero of z^-nk B is intended; scipy warns when it strips it
-        warnings.simplefilter("ignore", signal.BadCoefficients)
-        Ag, Bg, Cg, Dg = signal.tf2ss(num, den)
-    if abs(float(Dg.ravel()[0])) > 1e-12 * max(1.0, float(np.abs(num).max())):
-        raise ValueError("plant with direct feed-through (nk = 0) forms an algebraic loop")
-    Dc = float(Dc[0, 0])
-    # u = Cc xc + Dc (r - Cg xg); xg+ = Ag xg + Bg u; xc+ = Ac xc + Bc (r - Cg xg)
-    A_cl = np.block([[Ag - Dc * Bg @ Cg, Bg @ Cc], [-Bc @ Cg, Ac]])
-    poles = np.linalg.eigvals(A_cl)
-    stable = bool(np.all(np.abs(poles) < 1.0))
-    w = np.logspace(-2, np.log10(0.999 * np.pi / dt), 4000) if w is None else np.asarray(w, float)
-    zinv = np.exp(-1j * w * dt)
-    # Controller response on the unit circle, from its discrete state-space form.
-    z = 1.0 / zinv
-    eye = np.eye(Ac.shape[0])
-    Cz = np.array([(Cc @ np.linalg.solve(zi * eye - Ac, Bc)).item() + Dc for zi in z])
-    L = Cz * plant.freqresp(w)
-    mag = np.abs(L)
-    ph = np.unwrap(np.angle(L))
-    gm, pm, wc, wpc = np.inf, np.inf, np.nan, np.nan
-    idx = np.where(np.diff(np.sign(mag - 1.0)) != 0)[0]
-    if idx.size:
-        i = idx[0]
-        wc = float(w[i])
-        pm = float(np.degrees(ph[i]) % 360.0 - 180.0)
-    # Phase crossings of -180 deg (mod 360).
-    wrapped = (np.degrees(ph) + 180.0) % 360.0 - 180.0  # 0 at -180 deg
-    jdx = np.where((np.abs(np.diff(wrapped)) < 180) & (np.diff(np.sign(wrapped)) != 0))[0]
-    if jdx.size:
-        j = jdx[np.argmax(mag[jdx])]  # the crossing nearest to instability
-        wpc = float(w[j])
-        gm = float(-20 * np.log10(mag[j]))
-    return LoopStability(gm, pm, wc, wpc, poles, stable)
+@dataclass(frozen=True)
+class RationalModel:
+    """Continuous ``G(s) = num(s) / den(s)`` (descending powers, monic den), V -> m."""
+
+    num: np.ndarray
+    den: np.ndarray
+    name: str = ""
+    fit_error: float = float("nan")  # median relative error |G_fit/G_meas - 1| over the band
+
+    def freqresp(self, w: np.ndarray) -> np.ndarray:
+        s = 1j * np.asarray(w, float)
+        return np.polyval(self.num, s) / np.polyval(self.den, s)
+
+    def poles(self) -> np.ndarray:
+        return np.roots(self.den)
+
+    def zeros(self) -> np.ndarray:
+        return np.roots(self.num)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "num": self.num.tolist(), "den": self.den.tolist(),
+                "zeros": len(self.num) - 1, "poles_count": len(self.den) - 1,
+                "poles": [[p.real, p.imag] for p in self.poles()],
+                "median_rel_error": self.fit_error}
+
+
+def fit_rational(data: FrequencyData, n_zeros: int, n_poles: int, iters: int = 60,
+                 name: str = "") -> RationalModel:
+    """Fit ``N(s)/D(s)`` with ``n_zeros`` zeros and ``n_poles`` poles to ``data``.
+
+    Sanathanan-Koerner iteration on the relative error, poles kept stable (see the
+    module docstring). Raises ``ValueError`` for an improper structure or too few
+    frequency points.
+    """
+    if not (0 <= n_zeros < n_poles):
+        raise ValueError(f"need 0 <= zeros < poles (strictly proper), got {n_zeros}, {n_poles}")
+    w, H = data.w, data.G
+    if w.size < n_zeros + n_poles + 2:
+        raise ValueError(f"{w.size} frequency points cannot fix {n_zeros + n_poles + 1} "
+                         "coefficients")
+    w0 = float(np.sqrt(w.min() * w.max()))
+    s = 1j * w / w0
+    wt = 1.0 / np.maximum(np.abs(H), 1e-300)
+    den = np.ones_like(s)
+    a = np.zeros(n_poles + 1)
+
+    def solve(cols: list[np.ndarray], rhs: np.ndarray) -> np.ndarray:
+        A = np.array(cols).T
+        return np.linalg.lstsq(np.vstack([A.real, A.imag]), np.concatenate([rhs.real, rhs.imag]),
+                               rcond=None)[0]
+
+    for _ in range(iters):
+        x = solve([wt * s**k / den for k in range(n_zeros + 1)]
+                  + [-wt * H * s**k / den for k in range(n_poles)], wt * H * s**n_poles / den)
+        p = np.roots(np.concatenate([[1.0], x[n_zeros + 1:][::-1]]))
+        p = np.where(p.real > 0, -np.conj(p), p)  # reflect unstable poles
+        a = np.real(np.poly(p))[::-1]  # ascending
+        den = np.polyval(a[::-1], s)
+    b = solve([wt * s**k / den for k in range(n_zeros + 1)], wt * H)
+    # back from s/w0 to s: the coefficient of s^k scales by w0^-k; monic denominator
+    bk = b / w0 ** np.arange(n_zeros + 1)
+    ak = a / w0 ** np.arange(n_poles + 1)
+    num, dd = bk[::-1] / ak[-1], ak[::-1] / ak[-1]
+    model = RationalModel(num, dd, name)
+    err = float(np.median(np.abs(model.freqresp(w) / H - 1.0)))
+    return RationalModel(num, dd, name, err)

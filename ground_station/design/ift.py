@@ -1,34 +1,50 @@
-"""Iterative Feedback Tuning of the FOPID on the firmware (thesis 5.4, eqs. 5.40-5.52).
+"""Iterative Feedback Tuning of the FOPID on the firmware (thesis 5.4, eqs. 5.40-5.53).
 
 Conventions
 -----------
-* ``rho = [Kp, Ki, Kd, lambda, mu]``; the loop runs with the prefilter off, so the
-  desired output is the reference itself, ``y_d = r_f = r``.
-* Cost (eq. 5.45), both terms in m^2 so that the weights are comparable:
+* ``rho = [Kp, Ki, Kd, lambda, mu]`` (eq. 5.40); the loop runs with the prefilter off.
+* Cost (eq. 5.45, the default ``cost="thesis"``), ``ytilde = y - r`` in every mode::
 
-      J(rho) = 1/(2N) sum_t [ alpha_y (y_t - y_d,t)^2 + alpha_s (k_u u_t)^2 ]
+      J(rho) = 1/(2N) sum_k [ alpha_y ytilde_k^2 + alpha_s (C^-1(rho) u_k)^2 ]
 
-  with ``u`` the valve command in volts and ``k_u`` = 1/175.6 m/V (:data:`U_SCALE`,
-  the inverse of the thesis's proportional gain): the effort is weighed as the
-  position error that would command it. With alpha_s = 0.02 the effort term is a
-  tenth of the tracking term; with alpha_s = beta (1..25) it dominates. (The
-  thesis's J of 6.5e-8 cannot be matched digit for digit: its units are not given.)
-* Desired output: ``y_d = r_f``, the true reference, in every mode (see
-  :func:`desired_output`).
-* Experiments per iteration: a *regular* one (reference r, synthetic error p %) and a
-  *special* one (profile 5: reference ``r - y_1``, no synthetic error). With the
-  synthetic error the controller tracks ``(1 - p) r``; by linearity the signal the
-  gradient needs, ``T((1-p) r - y_1)``, is ``y_2 - p/(1-p) y_1`` (likewise for u).
-* Gradient (eqs. 5.47-5.50): ``dy/drho_i = C^-1 dC/drho_i [y_2']``,
-  ``du/drho_i = C^-1 dC/drho_i [u_2']``; ``dJ = 1/N sum(alpha_y e dy + alpha_s k_u^2 u du)``;
-  Gauss-Newton ``R = 1/N sum(alpha_y dy dy^T + alpha_s k_u^2 du du^T)`` (eq. 5.51);
-  step ``rho+ = rho - gamma_i R^-1 dJ`` with ``gamma_i`` = 1 or ``1/i`` (eq. 5.52).
-* Stop at the first rise of J and keep the best iterate (thesis rule), or after
-  ``max_iter`` iterations. Safety: a trust region (:func:`gauss_newton_step`: at most
-  +-50 % per gain and +-0.1 per order per iteration); a step that leaves
-  :data:`RHO_BOUNDS` is halved
-  until inside; a step whose experiment the firmware aborts is halved and retried
-  (at most ``max_retries`` times), then the search stops at the best point.
+  ``C^-1(rho) u`` is the valve command filtered through the inverse controller: the
+  controller's own input ``e_c = e_r + e_syn`` (eq. 6.2), to 1e-9 m on a record. In the
+  base mode ``e_c = -ytilde``, so there ``J = (alpha_y + alpha_s) 1/(2N) sum ytilde^2``
+  and alpha_s scales J without moving its minimum. ``cost="effort"`` is the earlier
+  project's variant ``alpha_s (k_u u)^2`` (u in V, ``k_u`` = 1/175.6 m/V); an option
+  under its own name, never the default.
+* Experiments per iteration (Table 5.1): regular (reference r, synthetic error p %) and
+  special (profile 5: reference ``r - y_1``, no synthetic error). With the synthetic
+  error the loop tracks ``(1 - p) r``; by linearity the signal eq. 5.49 needs,
+  ``T((1-p) r - y_1)``, is ``y_2 - p/(1-p) y_1`` (likewise for u).
+* Gradient (eqs. 5.47-5.49), with ``F_i = C^-1 dC/drho_i``::
+
+      est dy/drho_i = F_i y_2,    est du/drho_i = F_i u_2,
+      dC^-1/drho_i u = -F_i (C^-1 u),
+      dJ/drho = 1/N sum [ alpha_y ytilde dy + alpha_s (C^-1 u)(dC^-1/drho u + C^-1 du) ]
+
+  and R of eq. 5.51: ``1/N sum [ alpha_y dy dy^T + alpha_s (C^-1 du)(C^-1 du)^T ]``.
+* Step (eq. 5.50): ``rho+ = rho - gamma_i (R + nu D)^-1 dJ``, ``gamma_i`` = 1 or 1/i,
+  ``D = diag(R)``. ``nu = 0`` is the thesis's step exactly; ``nu`` is the
+  Levenberg-Marquardt damping the thesis names for when gamma 1 does not converge
+  (5.4): raised (x4) when a trial step fails, lowered (/3) when J fell by at least
+  3/4 of what eq. 5.52's quadratic model predicted. No trust region: a step is as
+  long as the model asks, so the search can travel as far as the thesis's (Kp 35 ->
+  175.6 in one iteration).
+* Safety, on every trial before and while it runs: a step outside :data:`RHO_BOUNDS`
+  is refused without an experiment, and so is one ``guard(rho)`` refuses (the
+  pipeline's check of the closed loop on the identified healthy model); the
+  firmware's supervisor aborts a run whose ``|e_r|`` passes
+  ``err_max_factor`` x the step (SUP_ERR_MAX) or that saturates. Each of these, and a
+  J that did not fall, counts as a failed trial (nu raised, the best point kept).
+* Step along the guard: when the guard refuses a step and offers ``slack(rho)``
+  (:func:`propose_step`), the step is re-solved with the guard's constraint
+  linearised, so the search can slide along the stability boundary instead of
+  stalling at it.
+* Stop: J fell by less than ``rel_tol`` of itself in an accepted, lightly damped
+  (nu <= 1) step (converged); the damping passed :data:`NU_MAX`; ``max_rejects``
+  failed experiments in a row (refusals without an experiment count up to
+  ``4 max_rejects``); or the experiment budget ``max_runs``.
 """
 
 from __future__ import annotations
@@ -53,80 +69,101 @@ __all__ = [
     "THESIS_RHO0",
     "RHO_BOUNDS",
     "U_SCALE",
+    "COSTS",
     "IftSettings",
-    "IftIteration",
+    "IftTrial",
     "IftResult",
     "GradientEstimate",
-    "cost",
+    "controller_input",
+    "experiment_cost",
     "effective_special",
     "estimate_gradient",
-    "gauss_newton_step",
+    "gradient_signals",
+    "damped_step",
+    "propose_step",
+    "regular_spec",
+    "special_spec",
     "run_ift",
 ]
 
-#: thesis Table 5.2 starting point
+#: thesis eq. 5.53 / 6.7: the start of the base design and of every mode's
 THESIS_RHO0 = (35.0, 45.0, 55.0, 0.65, 0.25)
-#: admissible design ranges (lower, upper) per parameter: orders inside (0, 1) where
-#: Oustaloup's approximation is meant to be used, gains non-negative
+#: admissible design ranges (lower, upper) per parameter: gains non-negative, orders
+#: inside (0, 1) where Oustaloup's approximation is meant to be used
 RHO_BOUNDS = np.array(
     [[0.0, 5000.0], [0.0, 20000.0], [0.0, 5000.0], [0.02, 0.98], [0.02, 0.98]]
 )
-#: m/V that turn the valve command into metres in J: 1/Kp of the thesis's design
-#: (175.6 V/m), i.e. u as the position error that would command it
+#: m/V of the ``effort`` cost: 1/Kp of the thesis's base design (175.6 V/m)
 U_SCALE = 1.0 / 175.6
-#: trust region of one IFT step: components of the scaled step at most this
-MAX_SCALED_STEP = 0.5
-#: scale of a step in lambda and mu
-ORDER_STEP_SCALE = 0.2
+#: the cost's variants (eq. 5.45 first)
+COSTS = ("thesis", "effort")
+#: damping after the first failed trial, relative to diag(R)
+NU_START = 1e-3
+#: below this the damping is dropped to 0 (the thesis's undamped step)
+NU_FLOOR = 1e-6
+#: above this the damped step is a vanishing gradient step: the search ends
+NU_MAX = 1e4
 
 
 @dataclass(frozen=True)
 class IftSettings:
-    """IFT options; defaults are the thesis's (Table 5.2) where it gives them."""
+    """IFT options; defaults are the thesis's where it gives them (5.4, 5.6).
+
+    The experiment (a 5 mm step of 4 s) is our choice: the thesis does not state its
+    IFT reference, and this one gives J of the thesis's start and of its base design
+    within 6 % and 3 % of Table 5.2 on the simulated actuator (docs/design.md).
+    """
 
     alpha_y: float = 1.0
     alpha_s: float = 0.02
-    gamma: str = "1"  # "1" or "1/i"
-    max_iter: int = 4
-    max_retries: int = 2
+    cost: str = "thesis"
+    gamma: str = "1"  # "1" or "1/i" (eq. 5.50)
+    max_runs: int = 60
+    max_rejects: int = 4
+    rel_tol: float = 1e-3
     u_scale: float = U_SCALE
     profile: int = PROFILE_STEP
-    amplitude: float = 0.010
-    duration: float = 2.0
+    amplitude: float = 0.005
+    duration: float = 4.0
     esyn: float = 0.0
     seed: int = 1
     leak_ki: float = float("nan")
+    #: SUP_ERR_MAX of every IFT experiment, as a multiple of the step amplitude
+    err_max_factor: float = 2.0
     #: extra parameters for every experiment, e.g. (("SIM_KEXT", 160e3),)
     params: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         if self.gamma not in ("1", "1/i"):
             raise ValueError(f"gamma must be '1' or '1/i', got {self.gamma!r}")
+        if self.cost not in COSTS:
+            raise ValueError(f"cost must be one of {COSTS}, got {self.cost!r}")
         if self.alpha_y < 0 or self.alpha_s < 0:
             raise ValueError(f"weights must be >= 0, got {self.alpha_y}, {self.alpha_s}")
         if not (0.0 <= self.esyn < 100.0):
             raise ValueError(f"synthetic error must be in [0, 100) %, got {self.esyn}")
-        if self.max_iter < 1:
-            raise ValueError(f"max_iter must be >= 1, got {self.max_iter}")
+        if self.max_runs < 1:
+            raise ValueError(f"max_runs must be >= 1, got {self.max_runs}")
+        if not self.err_max_factor > 1.0:
+            raise ValueError(f"err_max_factor must be > 1 (the step itself is an error of 1 x "
+                             f"the amplitude), got {self.err_max_factor}")
 
 
-def cost(y: np.ndarray, yd: np.ndarray, u: np.ndarray, alpha_y: float, alpha_s: float,
-         u_scale: float = U_SCALE) -> float:
-    """J of eq. 5.45 (see the module docstring)."""
-    e = np.asarray(y, float) - np.asarray(yd, float)
-    us = u_scale * np.asarray(u, float)
-    return float((alpha_y * e @ e + alpha_s * us @ us) / (2 * e.size))
+def controller_input(model: FopidModel, rho: Sequence[float], u: np.ndarray,
+                     dt: float = 1e-3) -> np.ndarray:
+    """``C^-1(rho) u`` of eq. 5.45: the valve command back through the inverse controller."""
+    return lti.filter_record(lti.inverse(model.controller(rho)), np.asarray(u, float), dt)
 
 
-def desired_output(columns: dict[str, np.ndarray]) -> np.ndarray:
-    """``y_d = r_f``: the true reference, also in a synthetic-error mode.
-
-    The mode's loop aims at ``(1 - p/100) r_f``; measuring it against ``r_f`` is what
-    makes the per-mode designs differ (more integral action as e_syn grows, thesis
-    Table 6.3). Measured against its own target instead, the loop is the base loop
-    at a scaled amplitude and only alpha_s would change the design.
-    """
-    return np.asarray(columns["r_f"], float)
+def experiment_cost(columns: dict[str, np.ndarray], model: FopidModel, rho: Sequence[float],
+                    s: IftSettings, dt: float = 1e-3) -> float:
+    """J of one regular record (eq. 5.45, or the ``effort`` variant)."""
+    ytilde = np.asarray(columns["y"], float) - np.asarray(columns["r"], float)
+    if s.cost == "thesis":
+        second = controller_input(model, rho, columns["u"], dt)
+    else:
+        second = s.u_scale * np.asarray(columns["u"], float)
+    return float((s.alpha_y * ytilde @ ytilde + s.alpha_s * second @ second) / (2 * ytilde.size))
 
 
 def effective_special(x1: np.ndarray, x2: np.ndarray, esyn: float) -> np.ndarray:
@@ -141,13 +178,11 @@ def effective_special(x1: np.ndarray, x2: np.ndarray, esyn: float) -> np.ndarray
 
 @dataclass
 class GradientEstimate:
-    """One IFT gradient estimate."""
+    """One IFT gradient estimate (eqs. 5.48, 5.51)."""
 
     J: float
     grad: np.ndarray
     R: np.ndarray
-    dy: np.ndarray  # (5, N)
-    du: np.ndarray  # (5, N)
     inverse_stable: bool
 
 
@@ -159,130 +194,168 @@ def estimate_gradient(
     settings: IftSettings,
     dt: float = 1e-3,
 ) -> GradientEstimate:
-    """Cost, gradient and Gauss-Newton matrix from one experiment pair (eqs. 5.45-5.51).
+    """Cost, gradient and R from one experiment pair (eqs. 5.45, 5.48, 5.49, 5.51).
 
     Parameters
     ----------
     model : FopidModel
     rho : the gains the experiments ran with
-    regular, special : dict of columns (``y``, ``u``, ``r_f``)
-    settings : IftSettings (weights, synthetic error)
+    regular, special : dict of columns (``y``, ``u``, ``r``)
+    settings : IftSettings (weights, cost, synthetic error)
     """
-    y1, u1, yd = regular["y"], regular["u"], desired_output(regular)
+    s = settings
+    y1, u1 = np.asarray(regular["y"], float), np.asarray(regular["u"], float)
     if special["y"].shape != y1.shape:
         raise ValueError(
             f"special record has {special['y'].size} samples, regular {y1.size}: "
             "they must cover the same time"
         )
-    y2 = effective_special(y1, special["y"], settings.esyn)
-    u2 = effective_special(u1, special["u"], settings.esyn)
-    filters, inv_stable = model.gradient_filters(rho)
-    both = np.column_stack([y2, u2])  # one pass of each filter for y and u
-    out = np.array([lti.filter_record(f, both, dt) for f in filters])  # (5, N, 2)
-    dy, du = out[:, :, 0], out[:, :, 1]
+    y2 = effective_special(y1, special["y"], s.esyn)
+    u2 = effective_special(u1, special["u"], s.esyn)
+    cinv = lti.inverse(model.controller(rho))
+    inv_stable = lti.is_stable(cinv)
+    ec = lti.filter_record(cinv, u1, dt)  # C^-1 u of eq. 5.45
+    out = gradient_signals(model, rho, np.column_stack([y2, u2, ec]), cinv, dt)  # (5, N, 3)
+    dy, du, f_ec = out[:, :, 0], out[:, :, 1], out[:, :, 2]
     n = y1.size
-    e = y1 - yd
-    ws = settings.alpha_s * settings.u_scale**2
-    grad = (settings.alpha_y * dy @ e + ws * du @ u1) / n
-    R = (settings.alpha_y * dy @ dy.T + ws * du @ du.T) / n
-    J = cost(y1, yd, u1, settings.alpha_y, settings.alpha_s, settings.u_scale)
-    return GradientEstimate(J, grad, R, dy, du, inv_stable)
+    ytilde = y1 - np.asarray(regular["r"], float)
+    if s.cost == "thesis":
+        cdu = lti.filter_record(cinv, du.T, dt).T  # C^-1 est[du/drho]
+        dsecond = -f_ec + cdu  # dC^-1/drho u + C^-1 du/drho (eq. 5.47)
+        grad = (s.alpha_y * dy @ ytilde + s.alpha_s * dsecond @ ec) / n
+        R = (s.alpha_y * dy @ dy.T + s.alpha_s * cdu @ cdu.T) / n
+        J = float((s.alpha_y * ytilde @ ytilde + s.alpha_s * ec @ ec) / (2 * n))
+    else:
+        k2 = s.alpha_s * s.u_scale**2
+        grad = (s.alpha_y * dy @ ytilde + k2 * du @ u1) / n
+        R = (s.alpha_y * dy @ dy.T + k2 * du @ du.T) / n
+        J = float((s.alpha_y * ytilde @ ytilde + k2 * u1 @ u1) / (2 * n))
+    return GradientEstimate(J, grad, R, inv_stable)
 
 
-def step_scale(rho: np.ndarray) -> np.ndarray:
-    """Per-parameter scale of a step: the gains' own size, 0.2 for the orders."""
-    rho = np.asarray(rho, float)
-    return np.array([max(abs(rho[0]), 1.0), max(abs(rho[1]), 1.0), max(abs(rho[2]), 1.0),
-                     ORDER_STEP_SCALE, ORDER_STEP_SCALE])
+def gradient_signals(model: FopidModel, rho: Sequence[float], x: np.ndarray,
+                     cinv: lti.SS | None = None, dt: float = 1e-3) -> np.ndarray:
+    """``F_i x = dC/drho_i (C^-1 x)`` for the five parameters, every column of ``x``.
+
+    ``C^-1`` runs once for all five (SISO systems commute), then each ``dC/drho_i`` as
+    its parallel bank of small filters: the same signals as the series systems
+    ``C^-1 dC/drho_i`` (:meth:`FopidModel.gradient_filters`), at a fraction of the cost
+    (a 70-state series system per order derivative otherwise).
+
+    Returns
+    -------
+    ndarray, shape (5,) + x.shape
+    """
+    cinv = lti.inverse(model.controller(rho)) if cinv is None else cinv
+    z = lti.filter_record(cinv, np.asarray(x, float), dt)
+    return np.array([sum(lti.filter_record(term, z, dt) for term in bank)
+                     for bank in model.dcontroller_banks(rho)])
 
 
-def gauss_newton_step(rho: np.ndarray, est: GradientEstimate, gamma: float,
-                      max_step: float | None = None) -> np.ndarray:
-    """``rho - gamma (R + mu D)^-1 dJ`` (eq. 5.52) with a trust region.
+def damped_step(rho: np.ndarray, est: GradientEstimate, gamma: float,
+                nu: float) -> tuple[np.ndarray, float]:
+    """``rho - gamma (R + nu diag R)^-1 dJ`` (eq. 5.50; nu = 0 is the thesis's step).
 
-    ``R`` from one experiment pair is close to singular along directions the step
-    response hardly sees (Kp, Kd and mu act alike), where the pure Gauss-Newton step
-    runs to thousands. Safety rule: in the scaled parameters ``rho_i / s_i``
-    (:func:`step_scale`) the step is limited to ``max_step`` in every component, by the
-    smallest Levenberg-Marquardt damping ``mu >= 0`` that achieves it (mu = 0, the
-    thesis's step, when it is already inside).
+    Returns
+    -------
+    rho_new : ndarray
+    predicted : float
+        Decrease of J the quadratic model (eqs. 5.51, 5.52) predicts for the step.
     """
     rho = np.asarray(rho, float)
-    max_step = MAX_SCALED_STEP if max_step is None else max_step
-    s = step_scale(rho)
-    Rs = est.R * np.outer(s, s)
-    gs = est.grad * s
-    scale = max(float(np.trace(Rs)) / 5.0, 1e-300)
-
-    def solve(mu: float) -> np.ndarray:
-        A = Rs + (mu + 1e-12) * scale * np.eye(5)
-        try:
-            return gamma * np.linalg.solve(A, gs)
-        except np.linalg.LinAlgError:
-            return gamma * np.linalg.lstsq(A, gs, rcond=None)[0]
-
-    d = solve(0.0)
-    if np.max(np.abs(d)) > max_step:
-        lo, hi = 0.0, 1.0
-        while np.max(np.abs(solve(hi))) > max_step and hi < 1e12:
-            hi *= 10.0
-        for _ in range(60):  # bisection on the damping, log scale once bracketed
-            mid = np.sqrt(lo * hi) if lo > 0 else hi / 1e6
-            if np.max(np.abs(solve(mid))) > max_step:
-                lo = mid
-            else:
-                hi = mid
-        d = solve(hi)
-    return rho - s * d
+    R, g = est.R, est.grad
+    d_r = np.maximum(np.diag(R), 1e-300 + 1e-12 * float(np.max(np.diag(R), initial=0.0)))
+    A = R + nu * np.diag(d_r)
+    try:
+        d = -gamma * np.linalg.solve(A, g)
+    except np.linalg.LinAlgError:
+        d = -gamma * np.linalg.lstsq(A, g, rcond=None)[0]
+    predicted = float(-(g @ d) - 0.5 * d @ R @ d)
+    return rho + d, predicted
 
 
-def _inside(rho: np.ndarray) -> bool:
-    return bool(np.all(rho >= RHO_BOUNDS[:, 0]) and np.all(rho <= RHO_BOUNDS[:, 1]))
+def propose_step(rho: np.ndarray, est: GradientEstimate, gamma: float, nu: float,
+                 guard: Callable[[Sequence[float]], str | None] | None = None,
+                 keep: float = 0.25) -> tuple[np.ndarray, float, str]:
+    """The damped step, or, when ``guard`` refuses it, the step along its constraint.
+
+    A guard with a ``slack(rho)`` method (>= 0 allowed; the stability guard's margin
+    slack) gives a linear constraint ``slack(rho) + a.d >= keep`` (``a`` by central
+    differences on the model, no experiment); the step is then the minimiser of the
+    same damped quadratic model subject to it (one active constraint, closed form).
+    Returns ``(rho_new, predicted decrease, note)``.
+    """
+    new, predicted = damped_step(rho, est, gamma, nu)
+    slack = getattr(guard, "slack", None)
+    if slack is None or _outside(new) or not guard(new):
+        return new, predicted, ""
+    s0 = float(slack(rho))
+    h = 1e-4 * np.maximum(np.abs(rho), 1e-2)
+    a = np.array([(slack(rho + h * e) - slack(rho - h * e)) / (2 * h_i)
+                  for e, h_i in zip(np.eye(5), h, strict=True)])
+    d_r = np.maximum(np.diag(est.R), 1e-300 + 1e-12 * float(np.max(np.diag(est.R),
+                                                                    initial=0.0)))
+    H = est.R + nu * np.diag(d_r)
+    d_u = new - rho
+    try:
+        Hia = np.linalg.solve(H, a)
+    except np.linalg.LinAlgError:
+        Hia = np.linalg.lstsq(H, a, rcond=None)[0]
+    need = keep - s0 - a @ d_u
+    if need <= 0 or a @ Hia <= 0:
+        return new, predicted, ""
+    d = d_u + (need / (a @ Hia)) * Hia
+    g = est.grad
+    return rho + d, float(-(g @ d) - 0.5 * d @ est.R @ d), ", along the stability constraint"
 
 
-def _clip_step(rho: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, int]:
-    """Halve the step from ``rho`` until ``target`` is inside the ranges."""
-    halvings = 0
-    step = target - rho
-    while not _inside(rho + step) and halvings < 30:
-        step = step / 2.0
-        halvings += 1
-    return rho + step, halvings
+def _outside(rho: np.ndarray) -> str | None:
+    """Why ``rho`` is outside the ranges (a start that is), or None."""
+    names = ("Kp", "Ki", "Kd", "lambda", "mu")
+    bad = [f"{n} {v:.4g} not in [{lo:g}, {hi:g}]" for n, v, (lo, hi)
+           in zip(names, rho, RHO_BOUNDS, strict=True) if not lo <= v <= hi]
+    return "; ".join(bad) or None
 
 
 @dataclass
-class IftIteration:
-    """One iterate: its gains, measured cost and what was done."""
+class IftTrial:
+    """One experiment (or refused step) of the search: its gains, J and what happened."""
 
     rho: list[float]
     J: float
-    grad: list[float] | None = None
+    accepted: bool
     note: str = ""
+    grad: list[float] | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        return {"rho": self.rho, "J": self.J, "grad": self.grad, "note": self.note}
+        return {"rho": self.rho, "J": self.J, "accepted": self.accepted, "note": self.note,
+                "grad": self.grad}
 
 
 @dataclass
 class IftResult:
-    """The outcome of an IFT run."""
+    """The outcome of an IFT run: the accepted iterates (the path) and every trial."""
 
-    iterations: list[IftIteration]
+    iterations: list[IftTrial]
+    trials: list[IftTrial]
     rho: list[float]
     J: float
-    best_iteration: int
     stop_reason: str
     settings: IftSettings
+    runs: int
     inverse_stable: list[bool] = field(default_factory=list)
     records: list[ExperimentResult] = field(default_factory=list, repr=False)
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "iterations": [it.as_dict() for it in self.iterations],
+            "trials": [t.as_dict() for t in self.trials],
             "rho": self.rho,
             "J": self.J,
-            "best_iteration": self.best_iteration,
+            "best_iteration": len(self.iterations) - 1,
             "stop_reason": self.stop_reason,
+            "runs": self.runs,
+            "cost": self.settings.cost,
             "alpha_y": self.settings.alpha_y,
             "alpha_s": self.settings.alpha_s,
             "esyn": self.settings.esyn,
@@ -291,7 +364,9 @@ class IftResult:
 
 
 def regular_spec(rho: Sequence[float], s: IftSettings) -> ExperimentSpec:
-    """The regular IFT experiment for gains ``rho``."""
+    """The regular IFT experiment for gains ``rho`` (supervisor envelope set)."""
+    params = dict(s.params)
+    params.setdefault("SUP_ERR_MAX", s.err_max_factor * abs(s.amplitude))
     return ExperimentSpec(
         profile=s.profile,
         amplitude=s.amplitude,
@@ -301,7 +376,7 @@ def regular_spec(rho: Sequence[float], s: IftSettings) -> ExperimentSpec:
         esyn=s.esyn,
         seed=s.seed,
         leak_ki=s.leak_ki,
-        params=tuple(s.params),
+        params=tuple(sorted(params.items())),
     )
 
 
@@ -310,80 +385,128 @@ def special_spec(regular: ExperimentSpec) -> ExperimentSpec:
     return regular.with_(profile=PROFILE_SPECIAL, esyn=0.0, source=regular)
 
 
+class _Search:
+    """State of one run_ift call: budget, best point, trials."""
+
+    def __init__(self, lane: Any, s: IftSettings, model: FopidModel,
+                 guard: Callable[[Sequence[float]], str | None] | None,
+                 on_trial: Callable[[IftTrial], None] | None) -> None:
+        self.lane, self.s, self.model, self.guard, self.on_trial = lane, s, model, guard, on_trial
+        self.runs = 0
+        self.trials: list[IftTrial] = []
+        self.records: list[ExperimentResult] = []
+
+    def note(self, trial: IftTrial) -> IftTrial:
+        self.trials.append(trial)
+        if self.on_trial is not None:
+            self.on_trial(trial)
+        return trial
+
+    def run(self, spec: ExperimentSpec) -> ExperimentResult:
+        self.runs += 1
+        rec = self.lane.run(spec)
+        self.records.append(rec)
+        return rec
+
+    def measure(self, rho: np.ndarray) -> tuple[float, ExperimentResult | None, str]:
+        """J at ``rho`` from its regular run, or inf with the reason it was not run."""
+        why = _outside(rho) or (self.guard(rho) if self.guard is not None else None)
+        if why:
+            return np.inf, None, f"refused (no experiment): {why}"
+        try:
+            rec = self.run(regular_spec(rho, self.s))
+        except ExperimentAborted as exc:
+            return np.inf, None, f"aborted: {exc}"
+        return experiment_cost(rec.columns, self.model, rho, self.s), rec, ""
+
+
 def run_ift(
     lane: Any,
     rho0: Sequence[float] = THESIS_RHO0,
     settings: IftSettings | None = None,
     model: FopidModel | None = None,
-    on_iteration: Callable[[IftIteration], None] | None = None,
+    guard: Callable[[Sequence[float]], str | None] | None = None,
+    on_trial: Callable[[IftTrial], None] | None = None,
 ) -> IftResult:
-    """Run IFT on one firmware lane (``runner.Lane``: ``lane.run(spec) -> result``).
+    """Run IFT on one firmware lane (``lane.run(spec) -> result``).
 
-    Returns the best iterate found (lowest measured J), with every iterate's J.
+    Parameters
+    ----------
+    lane : runner lane
+    rho0 : start (default eq. 5.53)
+    settings : IftSettings
+    model : FopidModel (the firmware's Oustaloup settings)
+    guard : callable, optional
+        ``guard(rho)`` returns None to allow an experiment with ``rho`` or the reason
+        to refuse it (the pipeline checks the loop on the identified healthy model).
+    on_trial : callable, optional
+        Called with each :class:`IftTrial` (progress).
+
+    Returns
+    -------
+    IftResult
+        The lowest measured J and its gains; the start itself must run (an aborted or
+        refused start raises :class:`ExperimentAborted`).
     """
     s = settings or IftSettings()
     model = model or FopidModel()
+    search = _Search(lane, s, model, guard, on_trial)
     rho = np.clip(FopidModel.check_rho(rho0), RHO_BOUNDS[:, 0], RHO_BOUNDS[:, 1])
-    iterations: list[IftIteration] = []
+    J, reg, why = search.measure(rho)
+    if reg is None:
+        raise ExperimentAborted(f"IFT start {np.round(rho, 4).tolist()} {why}")
+    iterations = [search.note(IftTrial(rho.tolist(), J, True, "start"))]
     stable_flags: list[bool] = []
-    records: list[ExperimentResult] = []
-    best_i, best_J, best_rho = -1, np.inf, rho.copy()
-    stop = f"max_iter={s.max_iter} reached"
-    prev_rho: np.ndarray | None = None
-    retries = 0
-    i = 0
-    while i <= s.max_iter:
-        spec = regular_spec(rho, s)
-        try:
-            reg = lane.run(spec)
-        except ExperimentAborted as exc:
-            if prev_rho is None:
-                raise
-            retries += 1
-            iterations.append(IftIteration(rho.tolist(), float("nan"), None, f"aborted: {exc}"))
-            if retries > s.max_retries:
-                stop = "safety: firmware aborted the step repeatedly; kept the best"
+    nu, rejects, refusals, k = 0.0, 0, 0, 1
+    stop = f"budget of {s.max_runs} experiments reached"
+    est = None
+    while search.runs < s.max_runs:
+        if est is None:
+            spe = search.run(special_spec(reg.spec))
+            est = estimate_gradient(model, rho, reg.columns, spe.columns, s)
+            stable_flags.append(est.inverse_stable)
+            iterations[-1].grad = est.grad.tolist()
+            if search.runs >= s.max_runs:
                 break
-            rho = prev_rho + (rho - prev_rho) / 2.0  # safety rule: shorten the step
+        gamma = 1.0 if s.gamma == "1" else 1.0 / k
+        trial_rho, predicted, how = propose_step(rho, est, gamma, nu, guard)
+        J_new, rec, why = search.measure(trial_rho)
+        if rec is not None and J_new < J:
+            ratio = (J - J_new) / predicted if predicted > 0 else 0.0
+            rel = (J - J_new) / J
+            rho, J, reg, est = trial_rho, J_new, rec, None
+            iterations.append(search.note(IftTrial(rho.tolist(), J, True,
+                                                   f"accepted (damping {nu:.3g}{how})")))
+            # a tiny gain under heavy damping is no sign of a minimum: go on then
+            if rel < s.rel_tol and nu <= 1.0:
+                stop = f"converged: J fell by {100 * rel:.3g} % < {100 * s.rel_tol:g} %"
+                break
+            nu = nu / 3.0 if ratio > 0.75 else (2.0 * nu if ratio < 0.25 else nu)
+            nu = 0.0 if nu < NU_FLOOR else nu
+            rejects, refusals, k = 0, 0, k + 1
             continue
-        records.append(reg)
-        J = cost(reg["y"], desired_output(reg.columns), reg["u"], s.alpha_y, s.alpha_s,
-                 s.u_scale)
-        it = IftIteration(rho.tolist(), J)
-        iterations.append(it)
-        if J >= best_J:
-            it.note = "J rose: stop (thesis rule), keep the best"
-            stop = "J rose"
-            if on_iteration:
-                on_iteration(it)
+        search.note(IftTrial(trial_rho.tolist(), float(J_new), False,
+                             why or f"J rose to {J_new:.4g} (best {J:.4g})"))
+        if why.startswith("refused"):
+            refusals += 1
+        else:
+            rejects += 1
+        nu = max(4.0 * nu, NU_START)
+        if nu > NU_MAX:
+            stop = f"no step lowers J (damping above {NU_MAX:g}): kept the best point"
             break
-        best_i, best_J, best_rho = len(iterations) - 1, J, rho.copy()
-        if i == s.max_iter:
-            if on_iteration:
-                on_iteration(it)
+        if rejects >= s.max_rejects or refusals >= 4 * s.max_rejects:
+            stop = (f"{rejects} failed experiments and {refusals} refused steps since the "
+                    "last success: kept the best point")
             break
-        spe = lane.run(special_spec(spec))
-        records.append(spe)
-        est = estimate_gradient(model, rho, reg.columns, spe.columns, s)
-        stable_flags.append(est.inverse_stable)
-        it.grad = est.grad.tolist()
-        gamma = 1.0 if s.gamma == "1" else 1.0 / (i + 1)
-        target = gauss_newton_step(rho, est, gamma)
-        new_rho, halvings = _clip_step(rho, target)
-        if halvings:
-            it.note = f"step halved {halvings}x to stay inside the ranges"
-        if on_iteration:
-            on_iteration(it)
-        prev_rho, rho = rho, new_rho
-        retries = 0
-        i += 1
     return IftResult(
         iterations=iterations,
-        rho=best_rho.tolist(),
-        J=float(best_J),
-        best_iteration=best_i,
+        trials=search.trials,
+        rho=rho.tolist(),
+        J=float(J),
         stop_reason=stop,
         settings=s,
+        runs=search.runs,
         inverse_stable=stable_flags,
-        records=records,
+        records=search.records,
     )

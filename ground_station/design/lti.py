@@ -54,6 +54,37 @@ class SS:
         return linalg.eigvals(self.A) if self.order else np.empty(0, complex)
 
 
+def _real_cascade(zeros: np.ndarray, poles: np.ndarray, gain: float) -> SS:
+    """``gain prod(s - z)/prod(s - p)`` with real roots as a chain of first-order sections.
+
+    Section ``(s - z)/(s - p) = 1 + (p - z)/(s - p)`` (or ``1/(s - p)`` for a pole
+    without a zero): the chain is lower triangular, repeated poles need no special
+    case, and no polynomial is ever formed (Oustaloup's roots span five decades).
+    """
+    n = poles.size
+    A = np.zeros((n, n))
+    B = np.zeros((n, 1))
+    C = np.zeros((1, n))
+    # signal flow: u -> section 0 -> section 1 -> ... ; x_i' = p_i x_i + (input of i)
+    # output of section i: c_i x_i + d_i (input of i)
+    c = np.where(np.arange(n) < zeros.size,
+                 poles - np.pad(zeros, (0, n - zeros.size)), 1.0)
+    d = (np.arange(n) < zeros.size).astype(float)
+    # input of section i = sum_{j<i} (prod_{j<l<i} d_l) c_j x_j + (prod_{l<i} d_l) u
+    for i in range(n):
+        A[i, i] = poles[i]
+        through = 1.0
+        for j in range(i - 1, -1, -1):
+            A[i, j] = through * c[j]
+            through *= d[j]
+        B[i, 0] = through
+    through = 1.0
+    for j in range(n - 1, -1, -1):
+        C[0, j] = through * c[j]
+        through *= d[j]
+    return SS(A, gain * B, C, float(gain * through))
+
+
 def from_zpk(zeros, poles, gain) -> SS:
     """State-space realisation of ``gain * prod(s - z) / prod(s - p)`` (proper)."""
     zeros = np.atleast_1d(np.asarray(zeros, dtype=complex))
@@ -64,10 +95,14 @@ def from_zpk(zeros, poles, gain) -> SS:
         )
     if poles.size == 0 or float(np.real(gain)) == 0.0:
         return constant(float(np.real(gain)))  # a zero gain (e.g. Kd = 0) has no dynamics
-    with warnings.catch_warnings():
-        # a tiny gain (e.g. Kd = 1e-9) makes scipy's tf step warn; the realisation is exact
-        warnings.simplefilter("ignore", signal.BadCoefficients)
-        A, B, C, D = signal.zpk2ss(zeros, poles, float(np.real(gain)))
+    if not np.any(zeros.imag) and not np.any(poles.imag):
+        cas = _real_cascade(zeros.real, poles.real, float(np.real(gain)))
+        A, B, C, D = cas.A, cas.B, cas.C, cas.D
+    else:
+        with warnings.catch_warnings():
+            # a tiny gain (e.g. Kd = 1e-9) makes scipy's tf step warn; the realisation is exact
+            warnings.simplefilter("ignore", signal.BadCoefficients)
+            A, B, C, D = signal.zpk2ss(zeros, poles, float(np.real(gain)))
     # Balance for conditioning: Oustaloup poles span five decades.
     A, T = linalg.matrix_balance(A, permute=False, separate=False)
     Ti = np.linalg.inv(T)
@@ -121,12 +156,20 @@ def freqresp(sys: SS, w: np.ndarray) -> np.ndarray:
     w = np.atleast_1d(np.asarray(w, dtype=float))
     if sys.order == 0:
         return np.full(w.shape, sys.D, dtype=complex)
-    # Through the eigen-decomposition: one O(n^3) factorisation for all frequencies.
+    # Through the eigen-decomposition: one O(n^3) factorisation for all frequencies,
+    # unless the eigenvectors are (nearly) dependent, as for a repeated pole in a chain
+    # of sections (a Jordan block): then one solve per frequency on the Hessenberg form.
     lam, V = linalg.eig(sys.A)
-    cV = (sys.C @ V).ravel()
-    vB = linalg.solve(V, sys.B).ravel()
-    resid = cV * vB
-    return sys.D + (resid[None, :] / (1j * w[:, None] - lam[None, :])).sum(axis=1)
+    if np.linalg.cond(V) < 1e8:
+        cV = (sys.C @ V).ravel()
+        vB = linalg.solve(V, sys.B).ravel()
+        resid = cV * vB
+        return sys.D + (resid[None, :] / (1j * w[:, None] - lam[None, :])).sum(axis=1)
+    H, Q = linalg.hessenberg(sys.A, calc_q=True)
+    b = (Q.T @ sys.B).ravel()
+    c = (sys.C @ Q).ravel()
+    eye = np.eye(sys.order)
+    return sys.D + np.array([c @ linalg.solve(1j * wk * eye - H, b) for wk in w])
 
 
 def is_stable(sys: SS) -> bool:

@@ -1,19 +1,23 @@
-"""``gcs design`` end to end: IFT, synthetic errors, modes, FTC, prefilter, verification.
+"""``gcs design`` end to end: the thesis's FTC design (chapters 5-6, appendices A and B).
 
-Steps (thesis chapters 5-6), every experiment through :class:`runner.ExperimentRunner`
-(checkpointed under ``<out>/state``):
+Steps, every experiment through :class:`runner.ExperimentRunner` (checkpointed under
+``<out>/state``):
 
-1. base IFT from the thesis's start (alpha_s 0.02)                       -> ``ift_base``
-2. synthetic-error campaign on the variable-step reference, db8 analysis -> ``synthetic``
-3. per-mode IFT with alpha_s = beta (parallel over the firmware)          -> ``modes``
-4. FTC = max of each parameter                                            -> ``ftc``
-5. healthy closed-loop step (FTC, no prefilter) -> T(jw) -> prefilter     -> ``prefilter``
-6. open-loop identification (CTL_MODE 3) -> margins, closed-loop poles    -> ``stability``
-7. verification matrix (FTC / base / QFT x leakage x profiles)            -> ``verification``
-8. the FTC and its prefilter are uploaded to every firmware.
+1. identification: open-loop chirp (CTL_MODE 3) -> G(jw), G1/G2-structure fits, ARX;
+   the G2 fit guards every later closed-loop experiment (stability guard)  -> ``identification``
+2. base IFT from eq. 5.53's start, alpha_s 0.02                            -> ``ift_base``
+3. synthetic-error campaign on the variable-step reference, db8 analysis  -> ``synthetic``
+4. per-mode IFT from eq. 6.7's start with alpha_s = beta (parallel)       -> ``modes``
+5. FTC = max of each parameter (eq. 6.8), checked healthy (model + step
+   experiment), backed off towards the largest-Ki mode only if it fails   -> ``ftc``
+6. prefilter from that healthy step's T(jw) (eqs. 6.13-6.18)              -> ``prefilter``
+7. stability of the healthy loop as appendix B: margins, poles, Routh     -> ``stability``
+8. derivative-free reference (Nelder-Mead, in-process) for the base and
+   the 65 % mode; its FTC through the same verification                   -> ``reference``
+9. verification matrix (thesis 6.5, appendix A)                           -> ``verification``
+10. the FTC and its prefilter are uploaded to every firmware; verdicts    -> ``verdicts``
 
-:func:`run_design` returns the JSON-ready dict (design.md keys); :func:`write_report`
-writes the Markdown report with its PNG plots.
+:func:`run_design` returns the JSON-ready dict (design.md keys) and the report data.
 """
 
 from __future__ import annotations
@@ -25,13 +29,12 @@ from typing import Any
 
 import numpy as np
 
+from ground_station.design import design_stages as stages
 from ground_station.design import ftc as ftc_mod
-from ground_station.design import identification, prefilter_design, synthetic, verification
+from ground_station.design import prefilter_design, reference_search, synthetic, verification
 from ground_station.design.fopid_model import FopidModel
 from ground_station.design.ift import THESIS_RHO0, IftSettings, run_ift
 from ground_station.design.runner import (
-    PROFILE_RANDOM,
-    PROFILE_STEP,
     PROFILE_VARIABLE,
     ExperimentAborted,
     ExperimentRunner,
@@ -39,21 +42,11 @@ from ground_station.design.runner import (
     gain_params,
     prefilter_params,
 )
+from ground_station.design.thesis import THESIS
+from ground_station.design.verdicts import verdicts
 from ground_station.errors import GcsError
 
 __all__ = ["DesignSettings", "run_design", "THESIS"]
-
-#: thesis figures set beside the simulated ones (plant-params.md)
-THESIS: dict[str, Any] = {
-    "ift_base_rho": [175.6, 106.6, 169.4, 0.651, 0.168],
-    "ift_base_J": 6.51e-8,
-    "ift_best_iteration": 2,
-    "ftc_rho": [175.6, 1161.4, 169.4, 0.859, 0.168],
-    "prefilter": {"k": 2.4, "zeros": [25.0], "poles": [5.0, 12.0]},
-    "d4_delta_pct": [0.55, 5.25],
-    "beta": [1.21, 25.44],
-    "leak_held_lpm": 13.0,
-}
 
 
 @dataclass(frozen=True)
@@ -63,27 +56,33 @@ class DesignSettings:
     rho0: tuple[float, ...] = THESIS_RHO0
     alpha_y: float = 1.0
     alpha_s: float = 0.02
+    cost: str = "thesis"
     gamma: str = "1"
-    max_iter: int = 3  # the thesis stopped at its third iteration (J rose there)
-    mode_max_iter: int = 6  # the modes climb further from the base design (Table 6.3)
+    base_max_runs: int = 30
+    mode_max_runs: int = 14
     esyn: tuple[float, ...] = synthetic.THESIS_ESYN
-    ift_amplitude: float = 0.010
-    ift_duration: float = 1.5
+    ift_amplitude: float = 0.005
+    ift_duration: float = 4.0
     campaign_amplitude: float = 0.010
     campaign_duration: float = 8.0
     level: int = 5
     bounds: prefilter_design.Bounds = field(default_factory=prefilter_design.Bounds)
-    pf_band: tuple[float, float] = (0.5, 60.0)
-    ident_amplitude: float = 0.25  # V (the firmware takes |p2| <= 0.3)
-    ident_duration: float = 3.0
+    pf_amplitude: float = 0.010  # A = 0.01 m (6.4)
+    pf_duration: float = 3.0
+    pf_band_top: float = 200.0  # rad/s; the band starts at OUST_WB (6.4)
+    ident_amplitude: float = 3.0  # V at the top of the chirp
+    ident_duration: float = 8.0
+    reference: bool = False
+    reference_evals: int = 300
     quick: bool = False
     seed: int = 1
 
     @staticmethod
     def quick_settings(**kw: Any) -> DesignSettings:
-        """Reduced design for CI: 3 modes, 4 levels, short runs, fewer iterations."""
-        base = dict(max_iter=2, mode_max_iter=1, esyn=(0.0, 20.0, 50.0), ift_duration=1.0,
-                    campaign_duration=6.0, level=4, quick=True)
+        """Reduced design for CI: 3 modes, 4 levels, short budgets, no reference search."""
+        base = dict(base_max_runs=10, mode_max_runs=6, esyn=(0.0, 20.0, 65.0),
+                    ift_duration=2.0, campaign_duration=6.0, level=4, ident_duration=4.0,
+                    reference=False, quick=True)
         base.update(kw)
         return DesignSettings(**base)
 
@@ -124,10 +123,10 @@ class _Stage:
                 self.progress.update(task, completed=total)
 
 
-def _ift_settings(s: DesignSettings, esyn: float, alpha_s: float, max_iter: int) -> IftSettings:
-    return IftSettings(alpha_y=s.alpha_y, alpha_s=alpha_s, gamma=s.gamma, max_iter=max_iter,
-                       amplitude=s.ift_amplitude, duration=s.ift_duration, esyn=esyn,
-                       seed=s.seed)
+def _ift_settings(s: DesignSettings, esyn: float, alpha_s: float, max_runs: int) -> IftSettings:
+    return IftSettings(alpha_y=s.alpha_y, alpha_s=alpha_s, cost=s.cost, gamma=s.gamma,
+                       max_runs=max_runs, amplitude=s.ift_amplitude, duration=s.ift_duration,
+                       esyn=esyn, seed=s.seed)
 
 
 def run_design(
@@ -155,6 +154,13 @@ def run_design(
         return _run_design(runner, s, progress)
 
 
+def _ift_dict(res: Any) -> dict[str, Any]:
+    d = res.as_dict()
+    d["iterations"] = [{"rho": it["rho"], "J": it["J"], "note": it["note"]}
+                       for it in d["iterations"]]
+    return d
+
+
 def _run_design(runner: ExperimentRunner, s: DesignSettings,
                 progress: Any | None) -> tuple[dict[str, Any], dict[str, Any]]:
     st = _Stage(progress)
@@ -162,21 +168,26 @@ def _run_design(runner: ExperimentRunner, s: DesignSettings,
     extra: dict[str, Any] = {}
     t_start = time.perf_counter()
 
-    # 1. base IFT
-    base_set = _ift_settings(s, 0.0, s.alpha_s, s.max_iter)
+    # 1. identification (appendix B's experiment, run first: it guards the rest)
+    ident = st.run("identification (chirp)", 1, lambda tick: stages.identify(
+        runner, s.ident_amplitude, s.ident_duration, s.seed + 1))
+    guard = stages.stability_guard(model, ident.guard_model)
+    extra["ident"] = ident
+
+    # 2. base IFT
+    base_set = _ift_settings(s, 0.0, s.alpha_s, s.base_max_runs)
 
     def base_ift(tick):
         with runner.lease() as lane:
-            return run_ift(lane, s.rho0, base_set, model, on_iteration=lambda it: tick())
+            return run_ift(lane, s.rho0, base_set, model, guard, on_trial=lambda t: tick())
 
-    base = st.run("IFT base design", s.max_iter + 1, base_ift)
-    base_rho = base.rho
+    base = st.run("IFT base design", s.base_max_runs, base_ift)
 
-    # 2. synthetic-error campaign
+    # 3. synthetic-error campaign with the base design (eq. 6.3)
     esyn = sorted(float(e) for e in s.esyn)
     camp_specs = [
         ExperimentSpec(profile=PROFILE_VARIABLE, amplitude=s.campaign_amplitude,
-                       duration=s.campaign_duration, gains=tuple(base_rho), esyn=e, seed=s.seed)
+                       duration=s.campaign_duration, gains=tuple(base.rho), esyn=e, seed=s.seed)
         for e in esyn
     ]
     camp = st.run("synthetic-error campaign", len(camp_specs),
@@ -187,72 +198,83 @@ def _run_design(runner: ExperimentRunner, s: DesignSettings,
     analysis = synthetic.analyse_modes(esyn, [r["e_r"] for r in camp], "db8", s.level)
     extra["campaign"] = camp
 
-    # 3. per-mode IFT, alpha_s = beta (the base mode keeps its design)
+    # 4. per-mode IFT from eq. 6.7's start, alpha_s = beta
     betas = analysis.betas()
     mode_esyn = [e for e in esyn if e != 0.0]
+    mode_sets = {e: _ift_settings(s, e, betas[e], s.mode_max_runs) for e in mode_esyn}
 
     def mode_ift(lane, e):
-        return run_ift(lane, base_rho, _ift_settings(s, e, betas[e], s.mode_max_iter), model)
+        return run_ift(lane, s.rho0, mode_sets[e], model, guard)
 
-    mode_results = st.run(
-        "per-mode IFT", len(mode_esyn),
-        lambda tick: runner.map(mode_ift, mode_esyn, lambda i, r: tick()),
-    )
-    modes = [{"esyn": 0.0, "alpha_s": s.alpha_s, "rho": base_rho, "J": base.J,
-              "iterations": len(base.iterations)}]
+    mode_results = st.run("per-mode IFT", len(mode_esyn),
+                          lambda tick: runner.map(mode_ift, mode_esyn, lambda i, r: tick()))
+    modes = [{"esyn": 0.0, "alpha_s": s.alpha_s, "rho": base.rho, "J": base.J,
+              "iterations": len(base.iterations), "runs": base.runs,
+              "stop_reason": base.stop_reason}]
     for e, res in zip(mode_esyn, mode_results, strict=True):
         if isinstance(res, ExperimentAborted):
             raise GcsError(f"per-mode IFT at {e} % aborted at its start: {res}")
         modes.append({"esyn": e, "alpha_s": betas[e], "rho": res.rho, "J": res.J,
-                      "iterations": len(res.iterations)})
+                      "iterations": len(res.iterations), "runs": res.runs,
+                      "stop_reason": res.stop_reason})
 
-    # 4. FTC
-    ftc_rho = ftc_mod.ftc_gains([m["rho"] for m in modes])
+    # 5. FTC: max of each (eq. 6.8), checked healthy, backed off only if it fails
+    designs = [m["rho"] for m in modes]
+    rho_max = ftc_mod.ftc_gains(designs)
+    rho_ref = designs[ftc_mod.strongest_integral(designs)]
+    check = stages.healthy_check(runner, model, ident.guard_model, s.pf_amplitude,
+                                 s.pf_duration, s.seed)
+    sel = st.run("FTC (max of each, healthy check)", 1,
+                 lambda tick: ftc_mod.select_ftc(rho_max, rho_ref, check))
+    ftc_rho = sel.rho
+    passing = [c for c in sel.checks if c["ok"] and c["t"] == sel.t]
+    if not passing:
+        raise GcsError(f"no FTC on the segment from the largest-Ki mode to the max-of-each is "
+                       f"stable healthy: {sel.checks[-1].get('reason')}")
+    pf_rec = passing[0]["record"]
 
-    # 5. prefilter from the healthy FTC loop's step response
-    pf_spec = ExperimentSpec(profile=PROFILE_STEP, amplitude=s.ift_amplitude, duration=3.0,
-                             gains=tuple(ftc_rho), seed=s.seed)
-
+    # 6. prefilter from the healthy FTC step (eqs. 6.13-6.18)
     def prefilter_stage(tick):
-        rec = runner.run(pf_spec)
+        w = np.logspace(np.log10(model.wb), np.log10(s.pf_band_top), 120)
+        T = prefilter_design.truncated_fourier_response(pf_rec["t"], pf_rec["r"], pf_rec["y"], w)
+        des = prefilter_design.design_prefilter(w, T, s.bounds,
+                                                record=(pf_rec["t"], pf_rec["r"], pf_rec["y"]))
+        chk = prefilter_design.time_domain_check(pf_rec["t"], pf_rec["r"], pf_rec["y"],
+                                                 des.prefilter, s.bounds)
+        no_pf = prefilter_design.time_domain_check(pf_rec["t"], pf_rec["r"], pf_rec["y"],
+                                                   None, s.bounds)
         tick()
-        w = np.logspace(np.log10(s.pf_band[0]), np.log10(s.pf_band[1]), 60)
-        T = prefilter_design.truncated_fourier_response(rec["t"], rec["r"], rec["y"], w)
-        des = prefilter_design.design_prefilter(w, T, s.bounds)
-        chk = prefilter_design.time_domain_check(rec["t"], rec["r"], rec["y"], des.prefilter,
-                                                 s.bounds)
-        return rec, des, chk
+        return des, chk, no_pf
 
-    pf_rec, pf_des, pf_chk = st.run("prefilter design", 1, prefilter_stage)
+    pf_des, pf_chk, pf_none = st.run("prefilter design", 1, prefilter_stage)
     pf = pf_des.prefilter
     extra.update(pf_record=pf_rec, pf_design=pf_des, pf_check=pf_chk)
 
-    # 6. identification and stability of the healthy loop
-    id_spec = ExperimentSpec(profile=PROFILE_RANDOM, amplitude=s.ident_amplitude,
-                             duration=s.ident_duration, mode=3, seed=s.seed + 1,
-                             params=(("SUP_ERR_MAX", 1.0),))
+    # 7. appendix B
+    c65 = next((m["rho"] for m in modes if m["esyn"] == max(esyn)), ftc_rho)
+    stab = st.run("stability (appendix B)", 1, lambda tick: {
+        "loops": stages.appendix_b(model, ident, {"ftc": ftc_rho, "base": base.rho}),
+        "thesis_check": stages.thesis_routh_check(model)})
 
-    def ident_stage(tick):
-        rec = runner.run(id_spec)
-        tick()
-        arx = identification.fit_arx(rec["u"], rec["y"])
-        return rec, arx, {
-            "ftc": identification.loop_stability(arx, ftc_rho, model),
-            "base": identification.loop_stability(arx, base_rho, model),
-        }
+    # 8. derivative-free reference (in-process, same cost and start)
+    reference: dict[str, Any] = {}
+    controllers = {"ftc": ftc_rho, "base": base.rho, "c65": c65}
+    if s.reference:
+        reference = st.run("derivative-free reference (in-process)", 2,
+                           lambda tick: _reference(runner, model, s, base_set,
+                                                   mode_sets.get(max(esyn)), base.J,
+                                                   modes[-1]["J"], guard, tick))
+        if reference.get("ftc_rho") is not None:
+            controllers["nm_ftc"] = reference["ftc_rho"]
 
-    id_rec, arx, stab = st.run("identification", 1, ident_stage)
-    extra["ident_record"] = id_rec
-
-    # 7. verification
-    cases = verification.verification_cases(ftc_rho, base_rho, pf, quick=s.quick,
-                                            seed=s.seed + 6)
+    # 9. verification
+    cases = verification.verification_cases(controllers, pf, quick=s.quick, seed=s.seed + 6)
     ver = st.run("verification", len(cases),
                  lambda tick: runner.run_batch([c.spec for c in cases], lambda i, r: tick()))
     rows = [verification.score_record(c, r, s.bounds) for c, r in zip(cases, ver, strict=True)]
     extra["verification"] = list(zip(cases, ver, strict=True))
 
-    # 8. upload the FTC with its prefilter to every firmware
+    # 10. upload the FTC with its prefilter to every firmware
     def upload(tick):
         values = {"CTL_MODE": 0.0, **gain_params(ftc_rho), **prefilter_params(pf.as_tuple())}
         runner.restore(keep=values)  # SIM_*, SUP_ERR_MAX... as they were before the design
@@ -267,35 +289,64 @@ def _run_design(runner: ExperimentRunner, s: DesignSettings,
 
     wall = time.perf_counter() - t_start
     result: dict[str, Any] = {
-        "ift_base": {
-            "iterations": [{"rho": it.rho, "J": it.J, "note": it.note} for it in base.iterations],
-            "rho": base_rho,
-            "J": base.J,
-            "best_iteration": base.best_iteration,
-            "stop_reason": base.stop_reason,
-            "inverse_stable": base.inverse_stable,
-        },
+        "identification": ident.as_dict(),
+        "ift_base": _ift_dict(base),
         "synthetic": analysis.as_list(),
         "sensitive_level": analysis.sensitive_level,
         "beta_level": analysis.beta_level,
         "sensitivity_scores": analysis.scores,
         "modes": modes,
-        "ftc": {"rho": ftc_rho},
+        "ftc": {"rho": ftc_rho, "selection": _strip_records(sel.as_dict())},
+        "c65": {"rho": c65},
         "prefilter": {**pf.as_dict(), "within": pf_des.within,
                       "worst_violation_db": pf_des.worst_violation_db,
-                      "time_domain_within": pf_chk["within"], "orders_tried": pf_des.tried,
-                      "bounds": s.bounds.as_dict()},
+                      "time_domain_within": pf_chk["within"],
+                      "without_prefilter_within": pf_none["within"],
+                      "without_prefilter_failed": pf_none["bounds_failed"],
+                      "orders_tried": pf_des.tried, "bounds": s.bounds.as_dict(),
+                      "band_rad_s": [model.wb, s.pf_band_top]},
         "verification": rows,
-        "stability": {
-            "plant": arx.as_dict(),
-            **stab["ftc"].as_dict(),
-            "base": stab["base"].as_dict(),
-            "stable": stab["ftc"].stable and stab["base"].stable,
-        },
+        "verification_summary": verification.summary(rows),
+        "stability": {**stab["loops"]["ftc"]["G2"], "stable": _all_stable(stab["loops"]),
+                      "loops": stab["loops"], "thesis_check": stab["thesis_check"]},
+        "reference": reference,
         "thesis": THESIS,
         "settings": {k: (list(v) if isinstance(v, tuple) else v)
                      for k, v in asdict(replace(s, bounds=None)).items()},
         "timings": {"wall_s": wall, "stages_s": st.times, **runner.timings.as_dict(),
                     "vehicles": runner.parallel},
     }
+    result["verdicts"] = verdicts(result)
     return result, extra
+
+
+def _all_stable(loops: dict[str, Any]) -> bool:
+    """Healthy loop stable with the FTC and the base design on every continuous model."""
+    return all(per[m]["stable"] for per in loops.values() for m in ("G1", "G2"))
+
+
+def _strip_records(sel: dict[str, Any]) -> dict[str, Any]:
+    sel = dict(sel)
+    sel["checks"] = [{k: v for k, v in c.items() if k != "record"} for c in sel["checks"]]
+    return sel
+
+
+def _reference(runner: ExperimentRunner, model: FopidModel, s: DesignSettings,
+               base_set: IftSettings, set65: IftSettings | None, base_J: float,
+               J65: float, guard: Callable[[Any], str | None],
+               tick: Callable[[], None]) -> dict[str, Any]:
+    """Nelder-Mead from eq. 5.53's start on the same cost, base mode and largest e_syn."""
+    lane = stages.in_process_lane(runner, model)
+    out: dict[str, Any] = {}
+    ref_b = reference_search.nelder_mead_reference(lane, base_set, s.rho0, model,
+                                                   s.reference_evals, guard=guard)
+    out["base"] = {**ref_b.as_dict(), **reference_search.compare(base_J, ref_b)}
+    tick()
+    if set65 is not None:
+        ref_m = reference_search.nelder_mead_reference(lane, set65, s.rho0, model,
+                                                       s.reference_evals, guard=guard)
+        out["mode_max"] = {**ref_m.as_dict(), **reference_search.compare(J65, ref_m),
+                           "esyn": set65.esyn}
+        out["ftc_rho"] = ftc_mod.ftc_gains([ref_b.rho, ref_m.rho])
+    tick()
+    return out

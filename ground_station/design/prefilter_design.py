@@ -1,27 +1,34 @@
-"""Prefilter design between tracking bounds (thesis 6.4, eqs. 6.9, 6.10, 6.16, 6.17).
+"""Prefilter design between tracking bounds (thesis 6.4, eqs. 6.9-6.18).
 
 Conventions
 -----------
-* Bounds on the closed loop from reference to position (rad/s):
+* Bounds on the closed loop from reference to position, the thesis's eqs. 6.9, 6.10:
 
-      T_U(s) = (w_u^2 / z_u) (s + z_u) / (s^2 + 2 zeta_u w_u s + w_u^2)   (upper, eq. 6.9)
-      T_L(s) = 1 / prod_k (s / a_k + 1)                                      (lower, eq. 6.10)
+      T_U(s) = (s/4.7 + 1)(s/40 + 1) / ((s/6 + 1)(s/8 + 1)(s/30 + 1))
+      T_L(s) = 1 / ((s/5 + 1)(s/9 + 1)(s/37 + 1)(s/200 + 1)^2)
 
-  Thesis-like defaults: w_u 10 rad/s, zeta_u 0.7, z_u 25 rad/s; a = 2, 8, 30 rad/s.
-  (The thesis's numbers for these bounds are not reproduced in our sources; the
-  defaults make its prefilter 2.4(s+25)/((s+5)(s+12)) feasible for a ~38 rad/s loop.)
-* The healthy closed loop ``T(jw)`` comes from one experiment (prefilter off) by the
-  truncated Fourier transform of eq. 6.17 applied to the increments of the signals,
-  ``T(jw) = sum_k dy_k e^{-jw t_k} / sum_k dr_k e^{-jw t_k}`` -- for a step of size A
-  this is the transform of the measured impulse response ``y'/A`` truncated at the
-  record's end -- on a log grid from ``wb`` (eq. 6.17's lower limit) to ``w_max``.
+  (upper: 2 % settling 0.29 s, overshoot 2 %; lower: 2 % settling 0.98 s, no overshoot,
+  which :func:`step_specs` measures; :class:`Bounds` holds the corner frequencies).
+* The healthy closed loop ``T(jw)`` comes from one experiment (FTC, prefilter off, a
+  step of A = 10 mm) by the truncated Fourier transform of eq. 6.17,
+
+      X(jw) = (1 - cos wh + j sin wh)/(jw) sum_k x(kh) (cos wkh - j sin wkh),
+
+  on a log grid starting at the Oustaloup band's w_b (as the thesis does, to avoid
+  w = 0). It is applied to the *increments* of y and r: ``T = X_dy / X_dr``. For
+  signals at rest before the step this is the same ratio as ``Y / R`` would be for an
+  infinitely long record; on a record of length T_rec, ``Y`` and ``R`` of the step
+  share the factor (1 - e^{-jw T_rec}) that vanishes at w T_rec = 2 pi k, and their
+  ratio is then meaningless (tested). The kernel's hold factor cancels in the ratio.
 * Prefilter ``PF(s) = k prod(s + z_i) / prod(s + p_i)`` with real positive ``z_i, p_i``
   and unit DC gain (``k = prod p / prod z``), as the firmware's PF_* parameters take it.
-  The search (eq. 6.16) tries orders (zeros, poles) = (0,1), (0,2), (1,2), (1,3), (2,3),
-  (2,4), ... and returns the first for which ``|PF T|`` lies between ``|T_L|`` and
-  ``|T_U|`` (within ``tol_db``) over the band; each order is optimised from several
-  starts (Nelder-Mead on the log of the corner frequencies), centring ``|PF T|``
-  between the bounds in dB.
+  The search (eq. 6.16) tries orders (zeros, poles) = (0,1), (0,2), (1,2), (1,3),
+  (2,3), (2,4), (3,4) (eq. 6.18 needed (1,2)) and returns the first for which ``|PF T|``
+  lies between ``|T_L|`` and ``|T_U|`` (within ``tol_db``) over the band *and*, when the
+  record is given, ``PF[y]`` lies between the step responses of T_L and T_U
+  (:func:`time_domain_check`); each order is optimised from several starts
+  (Nelder-Mead on the log of the corner frequencies), centring ``|PF T|`` between the
+  bounds in dB.
 * Time-domain check without another experiment: by linearity ``PF T r = PF[y]``, so
   the measured step response filtered through PF must lie between the step
   responses of T_L and T_U (:func:`time_domain_check`).
@@ -44,9 +51,11 @@ __all__ = [
     "Prefilter",
     "format_tf",
     "PrefilterDesign",
+    "truncated_fourier_transform",
     "truncated_fourier_response",
     "design_prefilter",
     "time_domain_check",
+    "step_specs",
     "THESIS_PREFILTER",
 ]
 
@@ -58,22 +67,29 @@ _ORDERS = ((0, 1), (0, 2), (1, 2), (1, 3), (2, 3), (2, 4), (3, 4))
 
 @dataclass(frozen=True)
 class Bounds:
-    """Tracking bounds T_U and T_L (see the module docstring)."""
+    """Tracking bounds T_U and T_L as corner frequencies (rad/s); defaults eqs. 6.9, 6.10.
 
-    wu: float = 10.0
-    zeta_u: float = 0.7
-    zu: float = 25.0
-    a: tuple[float, ...] = (2.0, 8.0, 30.0)
+    ``T(s) = prod(s/z + 1) / prod(s/p + 1)`` for each bound (unit DC gain).
+    """
+
+    upper_zeros: tuple[float, ...] = (4.7, 40.0)
+    upper_poles: tuple[float, ...] = (6.0, 8.0, 30.0)
+    lower_zeros: tuple[float, ...] = ()
+    lower_poles: tuple[float, ...] = (5.0, 9.0, 37.0, 200.0, 200.0)
+
+    @staticmethod
+    def _tf(zeros: tuple[float, ...], poles: tuple[float, ...]) -> lti.SS:
+        z = np.asarray(zeros, float)
+        p = np.asarray(poles, float)
+        return lti.from_zpk(-z, -p, float(np.prod(p) / np.prod(z)) if z.size else float(np.prod(p)))
 
     def upper(self) -> lti.SS:
         """T_U (eq. 6.9)."""
-        return lti.from_zpk([-self.zu], np.roots([1.0, 2 * self.zeta_u * self.wu, self.wu**2]),
-                            self.wu**2 / self.zu)
+        return self._tf(self.upper_zeros, self.upper_poles)
 
     def lower(self) -> lti.SS:
         """T_L (eq. 6.10)."""
-        a = np.asarray(self.a, float)
-        return lti.from_zpk([], -a, float(np.prod(a)))
+        return self._tf(self.lower_zeros, self.lower_poles)
 
     def magnitude_db(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(|T_U|, |T_L|)`` in dB at ``w``."""
@@ -81,7 +97,21 @@ class Bounds:
                 20 * np.log10(np.abs(lti.freqresp(self.lower(), w))))
 
     def as_dict(self) -> dict[str, Any]:
-        return {"wu": self.wu, "zeta_u": self.zeta_u, "zu": self.zu, "a": list(self.a)}
+        return {"upper": {"zeros": list(self.upper_zeros), "poles": list(self.upper_poles)},
+                "lower": {"zeros": list(self.lower_zeros), "poles": list(self.lower_poles)}}
+
+
+def step_specs(sys: lti.SS, duration: float = 3.0, dt: float = 1e-4,
+               band: float = 0.02) -> dict[str, float]:
+    """2 % settling time (s) and overshoot (%) of a unit-DC system's step response.
+
+    Used to check :class:`Bounds` against what the thesis states for them (6.4).
+    """
+    t = np.arange(int(round(duration / dt))) * dt
+    y = lti.filter_record(sys, np.ones_like(t), dt)
+    outside = np.flatnonzero(np.abs(y - 1.0) > band)
+    settle = float(t[outside[-1] + 1]) if outside.size else 0.0
+    return {"settling_s": settle, "overshoot_pct": float(max(0.0, 100.0 * (y.max() - 1.0)))}
 
 
 def format_tf(k: float, zeros: Sequence[float], poles: Sequence[float]) -> str:
@@ -159,20 +189,37 @@ class PrefilterDesign:
     within: bool
     worst_violation_db: float
     tried: list[dict[str, Any]] = field(default_factory=list)
+    #: PF[y] between the bounds' step responses (None: no record was given)
+    time_within: bool | None = None
 
     def pft_db(self) -> np.ndarray:
         return 20 * np.log10(np.abs(self.prefilter.freqresp(self.w) * self.T))
 
 
+def truncated_fourier_transform(x: np.ndarray, h: float, w: np.ndarray) -> np.ndarray:
+    """eq. 6.17: ``(1 - cos wh + j sin wh)/(jw) sum_k x(kh) (cos wkh - j sin wkh)``.
+
+    The transform of the sampled signal held over each interval ``h`` and truncated at
+    the record's end. ``w`` must be > 0 (the thesis starts at Oustaloup's w_b).
+    """
+    x = np.asarray(x, float).ravel()
+    w = np.asarray(w, float)
+    if np.any(w <= 0):
+        raise ValueError("eq. 6.17 needs w > 0 (start the grid at w_b, as the thesis does)")
+    k = np.arange(x.size)
+    kernel = (1.0 - np.cos(w * h) + 1j * np.sin(w * h)) / (1j * w)
+    return kernel * (np.exp(-1j * np.outer(w, k * h)) @ x)
+
+
 def truncated_fourier_response(
     t: np.ndarray, r: np.ndarray, y: np.ndarray, w: np.ndarray, r_before: float = 0.0
 ) -> np.ndarray:
-    """Closed-loop frequency response from one record (eq. 6.17).
+    """Closed-loop frequency response from one record (eqs. 6.14, 6.17).
 
-    ``T(jw) = sum dy_k exp(-j w t_k) / sum dr_k exp(-j w t_k)`` over the record: the
-    truncated Fourier transforms of the increments (for a step of size A, of the
-    impulse response ``y'/A``). The record should end settled. ``r_before`` is the
-    reference before the first sample (the loop rests at ``y[0]`` until then).
+    ``T(jw) = X_dy(jw) / X_dr(jw)`` with ``X`` the truncated transform of eq. 6.17 of
+    the increments of y and r (the record should end settled; see the module
+    docstring for why not ``Y / R`` itself). ``r_before`` is the reference before the
+    first sample (the loop rests at ``y[0]`` until then).
 
     Raises
     ------
@@ -184,15 +231,12 @@ def truncated_fourier_response(
         raise ValueError(f"t, r, y must be equally long (>= 3), got {t.size}, {r.size}, {y.size}")
     # Experiments start at rest with r = 0 and the profile applied from the first
     # tick: the step at t[0] is the change from that rest.
-    dt0 = t[1] - t[0]
-    t = np.concatenate([[t[0] - dt0], t])
-    r = np.concatenate([[r_before], r])
-    y = np.concatenate([[y[0]], y])
-    dr, dy, tm = np.diff(r), np.diff(y), t[1:]
+    dr = np.diff(np.concatenate([[r_before], r]))
+    dy = np.diff(np.concatenate([[y[0]], y]))
     if not np.any(dr != 0):
         raise ValueError("the reference never changes: no frequency response can be taken")
-    E = np.exp(-1j * np.outer(np.asarray(w, float), tm))
-    return (E @ dy) / (E @ dr)
+    h = float(t[1] - t[0])
+    return truncated_fourier_transform(dy, h, w) / truncated_fourier_transform(dr, h, w)
 
 
 def _violation(pft_db, up_db, lo_db, tol_db) -> np.ndarray:
@@ -205,6 +249,7 @@ def design_prefilter(
     bounds: Bounds | None = None,
     tol_db: float = 0.5,
     corner_range: tuple[float, float] = (1.0, 500.0),
+    record: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> PrefilterDesign:
     """Lowest-order real pole/zero prefilter keeping ``|PF T|`` inside the bounds (eq. 6.16).
 
@@ -221,12 +266,16 @@ def design_prefilter(
         Range of the corner frequencies searched (rad/s); from 1 rad/s, because a
         pole/zero dipole below the measured band would pass the frequency check
         and creep in time.
+    record : (t, r, y), optional
+        The step record ``T`` came from: an order is accepted only when ``PF[y]`` also
+        lies between the bounds' step responses (:func:`time_domain_check`).
 
     Returns
     -------
     PrefilterDesign
-        ``within`` False means no order up to (3 zeros, 4 poles) fits; the least
-        violating filter is returned then.
+        ``within`` False means no order up to (3 zeros, 4 poles) passes; the filter
+        that passes in time with the least frequency violation (or, if none passes in
+        time, the least violating) is returned then.
     """
     bounds = bounds or Bounds()
     w = np.asarray(w, float)
@@ -258,7 +307,7 @@ def design_prefilter(
 
     grid = np.array([2.0, 10.0, 50.0])  # starting corners, rad/s
     tried: list[dict[str, Any]] = []
-    best_any: tuple[float, np.ndarray, int, int] | None = None
+    best_any: tuple[tuple[bool, float], Prefilter, bool, bool | None] | None = None
     for nz, npl in _ORDERS:
         best: tuple[float, np.ndarray] | None = None
         for start in itertools.islice(itertools.product(grid, repeat=nz + npl), 27):
@@ -271,17 +320,22 @@ def design_prefilter(
         d = pf_db(best[1], nz) + t_db
         worst = float(np.max(_violation(d, up_db, lo_db, 0.0)))
         ok = bool(np.all(_violation(d, up_db, lo_db, tol_db) == 0.0))
-        tried.append({"zeros": nz, "poles": npl, "within": ok, "worst_violation_db": worst})
-        if best_any is None or worst < best_any[0]:
-            best_any = (worst, best[1], nz, npl)
-        if ok:
-            best_any = (worst, best[1], nz, npl)
+        c = np.exp(np.clip(best[1], lo_c, hi_c))
+        pf = Prefilter.unit_dc(np.sort(c[:nz]), np.sort(c[nz:]))
+        in_time = (time_domain_check(*record, pf, bounds)["within"] if record is not None
+                   else None)
+        tried.append({"zeros": nz, "poles": npl, "within": ok, "time_within": in_time,
+                      "worst_violation_db": worst, "prefilter": pf.as_dict()})
+        rank = (in_time is False, worst)
+        if best_any is None or rank < best_any[0]:
+            best_any = (rank, pf, ok, in_time)
+        if ok and in_time is not False:
+            best_any = (rank, pf, ok, in_time)
             break
     assert best_any is not None
-    worst, x, nz, _ = best_any
-    c = np.exp(np.clip(x, lo_c, hi_c))
-    pf = Prefilter.unit_dc(np.sort(c[:nz]), np.sort(c[nz:]))
-    return PrefilterDesign(pf, w, T, up_db, lo_db, tried[-1]["within"], worst, tried)
+    (_, worst), pf, ok, in_time = best_any
+    return PrefilterDesign(pf, w, T, up_db, lo_db, ok and in_time is not False, worst, tried,
+                           in_time)
 
 
 def time_domain_check(

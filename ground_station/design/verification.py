@@ -1,16 +1,23 @@
-"""Verification of the FTC against leakage (thesis 6.5, appendix A; Fig. 6.10).
+"""Verification of the FTC against leakage (thesis 6.5, appendix A; Figs. 6.6-6.10).
 
-The matrix: controllers {ftc, base, qft} x leakage {none, small, medium, large,
-ramp} x profiles {alternating steps, steps of 10, 15 and 25 mm}. ``ftc`` and
-``base`` are FOPIDs (CTL_MODE 0) with the designed prefilter; ``qft`` is the
-firmware's QFT controller (CTL_MODE 1, thesis eq. 4.1) with the thesis's QFT
-prefilter 23(s+13)/((s+7.5)(s+40)).
+Every run pushes against the 160 kN/m spring (SIM_KEXT), as the thesis's 6.5 does.
 
-Leakage is set per experiment by the K_i override (RUN_EXPERIMENT p7); the ramp
-uses SIM_LEAK_T0/SIM_LEAK_RAMP (a linear rise of K_i from 0 to the large value).
-Levels: K_i = 0, 1e-8, 5e-8, 1e-7 m^3/s/sqrt(Pa), which at a 5 MPa drop are
-0, 1.3, 6.7 and 13.4 L/min (plant-params.md); the flow *measured* in each record
-(largest |Q_leak|) is reported as ``leak_lpm``.
+* The matrix (Figs. 6.6-6.9): controllers x leakage {none, small, medium, large} x
+  profiles {alternating steps of +-10 mm (8 s), steps of 10, 15 and 25 mm (4 s)}, plus
+  the ramp of Fig. 6.10 (a 20 mm step, the leak rising from none to large during the
+  run, SIM_LEAK_T0 / SIM_LEAK_RAMP). Controllers: ``ftc`` (the designed FTC with the
+  designed prefilter), ``base`` (the base design, same prefilter), ``c65`` (the design
+  of the 65 % mode alone, same prefilter: appendix A), ``qft`` (CTL_MODE 1, eq. 4.1,
+  with its thesis prefilter 23(s+13)/((s+7.5)(s+40))) and, for reference on this
+  plant, ``thesis_ftc`` (eq. 6.8's gains with eq. 6.18's prefilter) and any extra
+  controller the caller names (e.g. the derivative-free designs' FTC).
+* Appendix A (Figs. A.1-A.4): ``ftc`` and ``c65`` without prefilter, no and large
+  leakage, 10 and 20 mm steps (``prefilter`` column "none").
+* Leakage levels are flows, as the thesis reports them (its needle valve at fixed
+  openings gave ~1, ~7 and up to ~13 L/min): K_i of each run is the flow at the
+  profile's steady load, ``Q = K_i sqrt(dP)`` with ``dP = K_ext |A_step| / A_piston``
+  (turbulent orifice, the plant's law). ``leak_lpm`` is the flow measured in the
+  record (largest |Q_leak|).
 
 Each record is scored by :func:`ground_station.metrics.segment_metrics` against the
 reference ``r`` (settling within 2 %, overshoot, steady-state error) and by
@@ -26,7 +33,12 @@ from typing import Any
 
 import numpy as np
 
-from ground_station.design.prefilter_design import Bounds, Prefilter, time_domain_check
+from ground_station.design.prefilter_design import (
+    THESIS_PREFILTER,
+    Bounds,
+    Prefilter,
+    time_domain_check,
+)
 from ground_station.design.runner import (
     PROFILE_ALTERNATING,
     PROFILE_STEP,
@@ -37,18 +49,37 @@ from ground_station.design.runner import (
 from ground_station.metrics import ENCODER_RESOLUTION_M, segment_metrics
 
 __all__ = [
-    "LEAK_LEVELS",
+    "LEAK_FLOWS_LPM",
+    "SPRING_K",
     "QFT_PREFILTER",
+    "THESIS_FTC",
     "VerificationCase",
+    "leak_ki_for",
     "verification_cases",
     "score_record",
     "bounds_cell",
+    "summary",
 ]
 
-#: name -> K_i (m^3/s/sqrt(Pa))
-LEAK_LEVELS: dict[str, float] = {"none": 0.0, "small": 1e-8, "medium": 5e-8, "large": 1e-7}
+#: leakage level -> flow (L/min) at the profile's steady load (thesis 6.5)
+LEAK_FLOWS_LPM: dict[str, float] = {"none": 0.0, "small": 1.0, "medium": 7.0, "large": 13.0}
+#: the spring of every verification run (thesis 6.5), N/m
+SPRING_K = 160e3
+#: piston annulus area of the reference plant (firmware_sim/plant/default.toml), m^2
+PISTON_AREA = 6.334e-4
 #: thesis QFT prefilter (plant-params.md)
 QFT_PREFILTER = Prefilter(23.0, (13.0,), (7.5, 40.0))
+#: thesis eq. 6.8
+THESIS_FTC = (175.6, 1161.4, 169.4, 0.859, 0.168)
+
+
+def leak_ki_for(flow_lpm: float, amplitude: float, spring_k: float = SPRING_K,
+                area: float = PISTON_AREA) -> float:
+    """K_i (m^3/s/sqrt(Pa)) giving ``flow_lpm`` at the steady load of a step of ``amplitude``."""
+    if flow_lpm <= 0:
+        return 0.0
+    dp = spring_k * abs(amplitude) / area
+    return flow_lpm / 6e4 / math.sqrt(dp)
 
 
 @dataclass(frozen=True)
@@ -59,55 +90,82 @@ class VerificationCase:
     leak: str
     ki: float
     profile: str
+    prefilter: str
     spec: ExperimentSpec
 
 
 def _profiles(quick: bool) -> list[tuple[str, int, float, float]]:
     """(name, profile id, amplitude m, duration s)."""
-    # Steps run 4 s: under leakage the fractional integrator needs seconds to build
-    # the valve command that compensates the leak (at 2 s the FTC is at ~56 % of its
-    # recovery). The alternating profile's period is the firmware's 4 s.
+    # Steps run 4 s: under leakage a fractional integrator needs seconds to build the
+    # valve command that holds the leak; the alternating profile's period is 4 s.
     if quick:
-        return [("alternating", PROFILE_ALTERNATING, 0.010, 4.0), ("step_25mm", PROFILE_STEP,
-                                                                   0.025, 2.0)]
+        return [("alternating", PROFILE_ALTERNATING, 0.010, 4.0),
+                ("step_25mm", PROFILE_STEP, 0.025, 2.0)]
     return [
-        ("alternating", PROFILE_ALTERNATING, 0.010, 4.0),
+        ("alternating", PROFILE_ALTERNATING, 0.010, 8.0),
         ("step_10mm", PROFILE_STEP, 0.010, 4.0),
         ("step_15mm", PROFILE_STEP, 0.015, 4.0),
         ("step_25mm", PROFILE_STEP, 0.025, 4.0),
     ]
 
 
+def _spec(mode: int, gains, pf: Prefilter | None, pid: int, amp: float, dur: float,
+          ki: float, seed: int, extra: tuple = ()) -> ExperimentSpec:
+    return ExperimentSpec(profile=pid, amplitude=amp, duration=dur,
+                          gains=tuple(float(x) for x in gains), mode=mode, seed=seed,
+                          leak_ki=ki, prefilter=pf.as_tuple() if pf is not None else None,
+                          params=(("SIM_KEXT", SPRING_K), *extra))
+
+
 def verification_cases(
-    ftc_rho: Sequence[float],
-    base_rho: Sequence[float],
+    controllers: dict[str, Sequence[float]],
     prefilter: Prefilter,
     quick: bool = False,
     seed: int = 7,
-    controllers: Sequence[str] = ("ftc", "base", "qft"),
 ) -> list[VerificationCase]:
-    """The verification matrix as experiment specs (see the module docstring)."""
-    ctl = {
-        "ftc": (0, tuple(float(x) for x in ftc_rho), prefilter),
-        "base": (0, tuple(float(x) for x in base_rho), prefilter),
-        "qft": (1, tuple(float(x) for x in base_rho), QFT_PREFILTER),
-    }
-    leaks: list[tuple[str, float, tuple[tuple[str, float], ...]]] = [
-        (name, ki, ()) for name, ki in LEAK_LEVELS.items()
-    ]
+    """The verification matrix as experiment specs (see the module docstring).
+
+    Parameters
+    ----------
+    controllers : dict
+        Name -> FOPID gains, among them ``ftc``, ``base`` and ``c65`` (the prefilter
+        designed for the FTC goes with each); ``qft`` and ``thesis_ftc`` are added.
+    prefilter : Prefilter
+        The designed prefilter.
+    quick : bool
+        Two profiles, no and large leakage, no appendix A runs (CI).
+    """
+    ctl: dict[str, tuple[int, tuple[float, ...], Prefilter]] = {
+        name: (0, tuple(float(x) for x in g), prefilter) for name, g in controllers.items()}
+    ctl["qft"] = (1, tuple(float(x) for x in controllers["ftc"]), QFT_PREFILTER)
+    if not quick:
+        ctl["thesis_ftc"] = (0, THESIS_FTC, Prefilter(*THESIS_PREFILTER))
+    leaks = dict(LEAK_FLOWS_LPM)
     if quick:
-        leaks = [leaks[0], leaks[-1]]
+        leaks = {"none": 0.0, "large": LEAK_FLOWS_LPM["large"]}
     cases = []
-    for name in controllers:
-        mode, gains, pf = ctl[name]
+    for name, (mode, gains, pf) in ctl.items():
         for pname, pid, amp, dur in _profiles(quick):
-            ramp = (("SIM_LEAK_T0", 0.2 * dur), ("SIM_LEAK_RAMP", 0.6 * dur))
-            for leak, ki, params in leaks + [("ramp", LEAK_LEVELS["large"], ramp)]:
-                spec = ExperimentSpec(
-                    profile=pid, amplitude=amp, duration=dur, gains=gains, mode=mode,
-                    seed=seed, leak_ki=ki, prefilter=pf.as_tuple(), params=params,
-                )
-                cases.append(VerificationCase(name, leak, ki, pname, spec))
+            for leak, flow in leaks.items():
+                ki = leak_ki_for(flow, amp)
+                cases.append(VerificationCase(name, leak, ki, pname, "designed",
+                                              _spec(mode, gains, pf, pid, amp, dur, ki, seed)))
+        # Fig. 6.10: a 20 mm step while the leak rises from none to large
+        amp, dur = 0.020, (4.0 if quick else 8.0)
+        ki = leak_ki_for(LEAK_FLOWS_LPM["large"], amp)
+        ramp = (("SIM_LEAK_T0", 0.15 * dur), ("SIM_LEAK_RAMP", 0.6 * dur))
+        cases.append(VerificationCase(name, "ramp", ki, "step_20mm", "designed",
+                                      _spec(mode, gains, pf, PROFILE_STEP, amp, dur, ki, seed,
+                                            ramp)))
+    if not quick:
+        # appendix A: the FTC and the 65 % mode's controller without prefilter
+        for name in ("ftc", "c65"):
+            for pname, amp in (("step_10mm", 0.010), ("step_20mm", 0.020)):
+                for leak in ("none", "large"):
+                    ki = leak_ki_for(LEAK_FLOWS_LPM[leak], amp)
+                    cases.append(VerificationCase(
+                        name, leak, ki, pname, "none",
+                        _spec(0, ctl[name][1], None, PROFILE_STEP, amp, 4.0, ki, seed)))
     return cases
 
 
@@ -119,17 +177,20 @@ def score_record(
     case: VerificationCase, result: ExperimentResult | ExperimentAborted,
     bounds: Bounds | None = None,
 ) -> dict[str, Any]:
-    """One row of ``verification[]`` (design.md keys, plus ``leak``, ``aborted`` and
-    ``bounds_failed``: ``[]``, ``["upper"]``, ``["lower"]`` or both; None if aborted)."""
+    """One row of ``verification[]`` (design.md keys, plus ``leak``, ``prefilter``,
+    ``aborted`` and ``bounds_failed``: ``[]``, ``["upper"]``, ``["lower"]`` or both; None
+    if aborted)."""
     row: dict[str, Any] = {
         "controller": case.controller,
         "leak": case.leak,
         "ki": case.ki,
         "profile": case.profile,
+        "prefilter": case.prefilter,
     }
     if isinstance(result, ExperimentAborted):
         row.update(leak_lpm=None, within_bounds=False, bounds_failed=None, settling_s=None,
-                   overshoot_pct=None, steady_error_mm=None, aborted=str(result))
+                   overshoot_pct=None, steady_error_mm=None, worst_lower_mm=None,
+                   worst_upper_mm=None, aborted=str(result))
         return row
     t, r, y, u = result["t"], result["r"], result["y"], result["u"]
     seg = segment_metrics(t, r, y, u, min_band_m=ENCODER_RESOLUTION_M)
@@ -139,6 +200,8 @@ def score_record(
         within_bounds=chk["within"],
         # which step response (T_U: faster than allowed, T_L: slower) the record leaves
         bounds_failed=chk["bounds_failed"],
+        worst_upper_mm=chk["worst_upper_m"] * 1e3,
+        worst_lower_mm=chk["worst_lower_m"] * 1e3,
         settling_s=_num(seg.settling_max_s),
         overshoot_pct=_num(seg.overshoot_max_pct),
         steady_error_mm=_num(seg.steady_error_max_m, 1e3),
@@ -175,3 +238,28 @@ def bounds_cell(row: dict[str, Any], short: bool = False) -> str:
     if short:
         return "no:" + "".join(b[0].upper() for b in failed)
     return "no: " + "+".join({"upper": "T_U", "lower": "T_L"}[b] for b in failed)
+
+
+def summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Per controller, over its runs with the prefilter (levels up to the thesis's 13 L/min):
+    runs, how many within the bounds and aborted, the largest lag behind T_L's and lead on
+    T_U's step response (mm) and the largest flow measured."""
+    out: dict[str, Any] = {}
+    for r in rows:
+        if r["prefilter"] != "designed":
+            continue
+        flow = r["leak_lpm"]
+        s = out.setdefault(r["controller"], {"runs": 0, "within": 0, "aborted": 0,
+                                             "worst_lower_mm": 0.0, "worst_upper_mm": 0.0,
+                                             "max_leak_lpm": 0.0})
+        s["runs"] += 1
+        s["within"] += bool(r["within_bounds"])
+        s["aborted"] += bool(r.get("aborted"))
+        for k in ("worst_lower_mm", "worst_upper_mm"):
+            if r.get(k) is not None:
+                s[k] = max(s[k], r[k])
+        if flow is not None:
+            s["max_leak_lpm"] = max(s["max_leak_lpm"], flow)
+    for s in out.values():
+        s["all_within"] = s["within"] == s["runs"]
+    return out

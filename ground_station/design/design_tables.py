@@ -1,0 +1,226 @@
+"""The design's tables, ours beside the thesis's: one place for the report and the terminal.
+
+Each function takes the JSON result of :func:`pipeline.run_design` and returns
+``(title, header, rows)`` with plain cells (numbers, strings, None for "-"), in the
+order the report and ``gcs design`` print them: verdicts first, then Tables 5.2,
+6.1, 6.2, 6.3 with eq. 6.8, the prefilter (eq. 6.18), appendix B (margins, Tables
+B.1/B.2 first columns) and the verification summary.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ground_station.design.thesis import ESYN
+
+__all__ = ["Table", "all_tables", "verdict_table", "ift_table", "reference_table",
+           "table_6_1", "table_6_2", "table_6_3", "prefilter_table", "margins_table",
+           "routh_table", "verification_summary_table", "verification_table",
+           "models_table"]
+
+Table = tuple[str, list[str], list[list[Any]]]
+GAINS = ("Kp", "Ki", "Kd", "lambda", "mu")
+
+
+def _g(x: Any, digits: int = 4) -> Any:
+    return f"{x:.{digits}g}" if isinstance(x, float) else x
+
+
+def verdict_table(d: dict[str, Any]) -> Table:
+    """Each claim of chapter 6: holds or not, with its evidence."""
+    rows = [[v["verdict"], v["claim"], v["where"], v["evidence"]] for v in d["verdicts"]]
+    return "Verdicts: the thesis's claims on the simulated actuator", \
+        ["verdict", "claim", "thesis", "evidence (ours; thesis)"], rows
+
+
+def ift_table(d: dict[str, Any]) -> Table:
+    """Table 5.2: the base design's IFT iterates, thesis's rows beside."""
+    rows = [[f"ours {i}", *[_g(x) for x in it["rho"]], it["J"]]
+            for i, it in enumerate(d["ift_base"]["iterations"])]
+    rows += [[f"thesis {i + 1}", *row["rho"], row["J"]]
+             for i, row in enumerate(d["thesis"]["table_5_2"])]
+    ib = d["ift_base"]
+    return (f"Table 5.2: IFT of the base design ({ib['runs']} experiments; {ib['stop_reason']})",
+            ["iterate", *GAINS, "J (m^2)"], rows)
+
+
+def reference_table(d: dict[str, Any]) -> Table | None:
+    """IFT's J beside the derivative-free (Nelder-Mead) optimum of the same cost."""
+    ref = d.get("reference") or {}
+    rows = []
+    for key, label in (("base", "base (0 %)"), ("mode_max", "largest e_syn")):
+        r = ref.get(key)
+        if r:
+            rows.append([label, r["ift_J"], r["reference_J"], f"{100 * r['gap']:+.1f} %",
+                         "yes" if r["within"] else "no", r["reference_evals"],
+                         "[" + ", ".join(f"{x:.4g}" for x in r["reference_rho"]) + "]"])
+    if not rows:
+        return None
+    return ("IFT against a derivative-free optimum (same cost, start and guard)",
+            ["mode", "J IFT", "J Nelder-Mead", "gap", "within 10 %", "NM runs", "NM rho"], rows)
+
+
+def table_6_1(d: dict[str, Any]) -> Table:
+    """Table 6.1: RMS of each detail level (um) and delta % (eq. 6.4), ours / thesis."""
+    th = d["thesis"]
+    syn = d["synthetic"]
+    nl = len(syn[0]["rms_d"])
+    rows = []
+    for m in syn:
+        j = ESYN.index(m["esyn"]) if m["esyn"] in ESYN else None
+        cells = []
+        for k in range(nl):
+            ours = f"{m['rms_d'][k] * 1e6:.3g} / {m['delta'][k]:+.2f}"
+            if j is None or k >= 5:
+                thes = "-"
+            else:
+                t_dl = th["table_6_1_delta"][j]
+                thes = f"{th['table_6_1_rms_d'][j][k] * 1e6:.3g}" + (
+                    f" / {t_dl[k]:+.2f}" if t_dl else "")
+            cells.append(f"{ours}  ({thes})")
+        rows.append([f"{m['esyn']:g}", *cells])
+    return (f"Table 6.1: RMS of d_m (um) / delta % (eq. 6.4), ours (thesis); sensitive level: "
+            f"ours d{d['sensitive_level']}, thesis d{th['sensitive_level']}",
+            ["e_syn %", *[f"d{k + 1}" for k in range(nl)]], rows)
+
+
+def table_6_2(d: dict[str, Any]) -> Table:
+    """Table 6.2: RMS of a3 (mm) and beta (eq. 6.5), ours beside the thesis's."""
+    th = d["thesis"]
+    lvl = d["beta_level"]
+    rows = []
+    for m in d["synthetic"]:
+        j = ESYN.index(m["esyn"]) if m["esyn"] in ESYN else None
+        rows.append([f"{m['esyn']:g}", m["rms_a3"] * 1e3 if m["rms_a3"] is not None else None,
+                     m["rms_a_beta"] * 1e3, m["beta"],
+                     th["table_6_2_rms_a3"][j] * 1e3 if j is not None else None,
+                     th["table_6_2_beta"][j] if j is not None else None])
+    return ("Table 6.2: approximation RMS (mm) and beta = [RMS(a^j)/RMS(a^1)]^2 (eq. 6.5); "
+            "base: not defined",
+            ["e_syn %", "a3 ours", f"a{lvl} ours (beta's)", "beta ours", "a3 thesis",
+             "beta thesis"], rows)
+
+
+def table_6_3(d: dict[str, Any]) -> Table:
+    """Table 6.3 and eq. 6.8: per-mode designs, the FTC, ours beside the thesis's."""
+    th = d["thesis"]
+    rows = []
+    for m in d["modes"]:
+        rows.append([f"{m['esyn']:g}", "ours", m["alpha_s"], *m["rho"], m["J"], m.get("runs")])
+        if m["esyn"] in ESYN:
+            j = ESYN.index(m["esyn"])
+            rows.append(["", "thesis", th["table_6_3_alpha_s"][j], *th["table_6_3_rho"][j],
+                         None, None])
+    sel = d["ftc"]["selection"]
+    rows.append(["FTC", "ours", None, *d["ftc"]["rho"], None, None])
+    if sel["backed_off"]:
+        rows.append(["", "max of each", None, *sel["max_of_each"], None, None])
+    rows.append(["", "thesis (6.8)", None, *th["ftc_rho"], None, None])
+    note = ("max of each" if not sel["backed_off"] else
+            f"max of each failed the healthy check, backed off to t = {sel['t']:.3g}")
+    return (f"Table 6.3 and eq. 6.8: designs per mode and the FTC ({note})",
+            ["e_syn %", "", "alpha_s", *GAINS, "J (m^2)", "runs"], rows)
+
+
+def prefilter_table(d: dict[str, Any]) -> Table:
+    """eq. 6.18 beside ours; the bounds' step specs (6.4) measured."""
+    from ground_station.design.prefilter_design import THESIS_PREFILTER, format_tf
+
+    pf = d["prefilter"]
+    th = d["thesis"]["prefilter"]
+    rows = [["ours", format_tf(pf["k"], pf["zeros"], pf["poles"]),
+             f"{len(pf['zeros'])}/{len(pf['poles'])}",
+             "inside" if pf["within"] else "outside",
+             "inside" if pf["time_domain_within"] else "outside",
+             "inside" if pf["without_prefilter_within"] else "outside"],
+            ["thesis (6.18)", format_tf(*THESIS_PREFILTER), f"{len(th['zeros'])}/"
+             f"{len(th['poles'])}", "inside", "-", "outside (overshoot)"]]
+    return ("Prefilter (eqs. 6.16-6.18): zeros/poles, |PF T| and PF[y] against T_U, T_L",
+            ["", "PF(s)", "zeros/poles", "frequency", "time", "without PF"], rows)
+
+
+def models_table(d: dict[str, Any]) -> Table:
+    """Appendix B's plant models: our G1/G2 fits beside eqs. B.1, B.2."""
+    th = d["thesis"]
+    rows = []
+    for name in ("G1", "G2"):
+        m = d["identification"]["models"][name]
+        rows.append([name, "ours", " ".join(f"{c:.4g}" for c in m["num"]),
+                     " ".join(f"{c:.4g}" for c in m["den"]), m["median_rel_error"]])
+        rows.append(["", "thesis", " ".join(f"{c:g}" for c in th[name]["num"]),
+                     " ".join(f"{c:g}" for c in th[name]["den"]), None])
+    return ("Plant models (eqs. B.1, B.2; V -> m, descending powers of s)",
+            ["model", "", "numerator", "denominator", "median |error|"], rows)
+
+
+def margins_table(d: dict[str, Any]) -> Table:
+    """Gain and phase margins, closed-loop stability and Routh of the healthy loop."""
+    rows = []
+    for ctl, per in d["stability"]["loops"].items():
+        for plant, a in per.items():
+            rows.append([ctl, plant, a.get("gain_margin_db"), a.get("phase_crossover_rad_s"),
+                         a.get("phase_margin_deg"), a.get("crossover_rad_s"),
+                         {True: "yes", False: "no", None: "-"}[a.get("stable")],
+                         a.get("routh_sign_changes") if plant in ("G1", "G2") else None])
+    return ("Healthy loop (appendix B): margins on each identified model and the measured G(jw)",
+            ["controller", "plant", "GM dB", "at rad/s", "PM deg", "at rad/s", "stable",
+             "Routh sign changes"], rows)
+
+
+def routh_table(d: dict[str, Any]) -> Table:
+    """Tables B.1, B.2 first columns beside ours (FTC on our fits; the thesis's own check)."""
+    chk = d["stability"]["thesis_check"]
+    ours = d["stability"]["loops"]["ftc"]
+    cols = {name: (chk[name]["thesis_first_column"],
+                   chk[name]["thesis_realisation"]["first_column"],
+                   ours[name]["routh_first_column"]) for name in ("G1", "G2")}
+    n = max(max(len(c) for c in v) for v in cols.values())
+    rows = []
+    for i in range(n):
+        row: list[Any] = [i]
+        for name in ("G1", "G2"):
+            for col in cols[name]:
+                row.append(f"{col[i]:.2g}" if i < len(col) else "")
+        rows.append(row)
+    r = chk["realisation"]
+    return (f"Tables B.1, B.2: Routh-Hurwitz first column; 'check' = the thesis's G and FTC "
+            f"realised with M' = {r['m_prime']}, band {r['wb']:g}..{r['wh']:g} rad/s; 'ours' = "
+            "our FTC on our fits",
+            ["row", "B.1 thesis", "B.1 check", "G1 ours", "B.2 thesis", "B.2 check", "G2 ours"],
+            rows)
+
+
+def verification_summary_table(d: dict[str, Any]) -> Table:
+    """Per controller, with the prefilter, leaks up to 13 L/min: runs inside the bounds."""
+    rows = [[name, s["within"], s["runs"], s["aborted"], s["worst_lower_mm"],
+             s["worst_upper_mm"], s["max_leak_lpm"]]
+            for name, s in d["verification_summary"].items()]
+    return ("Verification summary (160 kN/m; no, small, medium, large leakage and the ramp; "
+            "thesis: the FTC held ~13 L/min)",
+            ["controller", "within", "runs", "aborted", "lag behind T_L mm",
+             "ahead of T_U mm", "largest flow L/min"], rows)
+
+
+def verification_table(d: dict[str, Any], short: bool = True) -> Table:
+    """Every verification run (``short``: cells that fit an 80-column terminal)."""
+    from ground_station.design.verification import bounds_cell
+
+    rows = [[r["controller"], "-" if r["prefilter"] == "none" else "yes", r["leak"],
+             r["leak_lpm"], r["profile"], bounds_cell(r, short=short), r["settling_s"],
+             r["overshoot_pct"], r["steady_error_mm"], r.get("worst_lower_mm")]
+            for r in d["verification"]]
+    return ("Verification runs (thesis 6.5, app. A, Fig. 6.10; no:U/L: outside T_U/T_L)",
+            ["ctrl", "PF", "leak", "L/min", "profile", "within\nbounds", "settle\ns",
+             "OS\n%", "steady\nmm", "lag\nT_L mm"], rows)
+
+
+def all_tables(d: dict[str, Any]) -> list[Table]:
+    """Every table, in print order (the reference table only when it was computed)."""
+    out = [verdict_table(d), ift_table(d)]
+    ref = reference_table(d)
+    if ref is not None:
+        out.append(ref)
+    out += [table_6_1(d), table_6_2(d), table_6_3(d), prefilter_table(d), models_table(d),
+            margins_table(d), routh_table(d), verification_summary_table(d),
+            verification_table(d)]
+    return out

@@ -321,4 +321,4 @@ def test_design_tables_are_whole_in_80_columns(tmp_path, capsys, monkeypatch) ->
     assert "…" not in out
     assert max(len(line) for line in out.splitlines()) <= 80
     lines = [ln for ln in out.splitlines() if "│ medium" in ln]
-    assert len(lines) == 1 and "alternating" in lines[0] and "3.383" in lines[0]
+    assert len(lines) == 1 and "alternating" in lines[0] and "3.38" in lines[0]

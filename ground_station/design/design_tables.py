@@ -202,16 +202,28 @@ def verification_summary_table(d: dict[str, Any]) -> Table:
 
 
 def verification_table(d: dict[str, Any], short: bool = True) -> Table:
-    """Every verification run (``short``: cells that fit an 80-column terminal)."""
+    """Every verification run (``short``: cells that fit an 80-column terminal; a run
+    without the prefilter is marked ``*`` beside its controller)."""
     from ground_station.design.verification import bounds_cell
 
-    rows = [[r["controller"], "-" if r["prefilter"] == "none" else "yes", r["leak"],
-             r["leak_lpm"], r["profile"], bounds_cell(r, short=short), r["settling_s"],
-             r["overshoot_pct"], r["steady_error_mm"], r.get("worst_lower_mm")]
-            for r in d["verification"]]
-    return ("Verification runs (thesis 6.5, app. A, Fig. 6.10; no:U/L: outside T_U/T_L)",
-            ["ctrl", "PF", "leak", "L/min", "profile", "within\nbounds", "settle\ns",
-             "OS\n%", "steady\nmm", "lag\nT_L mm"], rows)
+    def g3(x: Any) -> Any:
+        return f"{x:.3g}" if isinstance(x, float) else x
+
+    if short:
+        rows = [[r["controller"] + ("*" if r["prefilter"] == "none" else ""), r["leak"],
+                 g3(r["leak_lpm"]), r["profile"], bounds_cell(r, short=True),
+                 g3(r["settling_s"]), g3(r["overshoot_pct"]), g3(r["steady_error_mm"])]
+                for r in d["verification"]]
+        return ("Verification runs (thesis 6.5, app. A, Fig. 6.10; *: no prefilter; "
+                "no:U/L: outside T_U/T_L)",
+                ["ctrl", "leak", "L/min", "profile", "within\nbounds", "settle\ns", "OS\n%",
+                 "steady\nmm"], rows)
+    rows = [[r["controller"], r["prefilter"], r["leak"], r["leak_lpm"], r["profile"],
+             bounds_cell(r), r["settling_s"], r["overshoot_pct"], r["steady_error_mm"],
+             r.get("worst_lower_mm")] for r in d["verification"]]
+    return ("Verification runs (thesis 6.5, appendix A, Fig. 6.10)",
+            ["controller", "prefilter", "leak", "L/min", "profile", "within bounds",
+             "settling s", "overshoot %", "steady mm", "lag behind T_L mm"], rows)
 
 
 def all_tables(d: dict[str, Any]) -> list[Table]:

@@ -71,6 +71,7 @@ from firmware_sim.plant.config import (
     PlantConfig,
 )
 from firmware_sim.plant.model import N_STATES, P_1, P_2, X_P
+from firmware_sim.plant.sensors import encoder_count, pressure_noise_draws, pressure_reading
 from firmware_sim.references import reference as make_reference
 from shared.records import RECORD_COLUMNS
 
@@ -234,10 +235,10 @@ def _run(k_end, ref, leak, load, noise, p, n_sub, x,
     k = k0
     while k < k_end:
         # 1. sensors at t = k T
-        count = math.floor(x[X_P] / res + 0.5)
+        count = encoder_count(x[X_P], res)
         y = count * res
-        p1 = x[P_1] + std * noise[k, 0]
-        p2 = x[P_2] + std * noise[k, 1]
+        p1 = pressure_reading(x[P_1], std, noise[k, 0])
+        p2 = pressure_reading(x[P_2], std, noise[k, 1])
         q = leak_flow_lpm(x, leak[k], p)
         r = ref[k]
         # 2.-3. control
@@ -332,8 +333,7 @@ class Experiment:
                    f.new_state_f(), f.new_state_f())
         g = -setup.esyn_pct / 100.0
         self._es = (*quantize_gain(g), g)
-        rng = np.random.default_rng((int(setup.seed), int(setup.plant_seed)))
-        self._noise = rng.standard_normal((n, 2))
+        self._noise = pressure_noise_draws(setup.seed, setup.plant_seed, n)
         m = setup.monitor
         self._mon = monitor_init(m.level, m.window, m.hop)
         hop = m.hop if m.hop > 0 else m.window

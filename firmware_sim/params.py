@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared import thesis
 from shared.wire import mavlink
 
 __all__ = [
@@ -48,6 +49,11 @@ class ParamSpec:
         return mavlink.MAV_PARAM_TYPE_INT32 if self.type == "i" else mavlink.MAV_PARAM_TYPE_REAL32
 
 
+#: the defaults are the thesis's base FOPID (eq. 5.54) and the FTC's prefilter (eq. 6.18)
+_KP, _KI, _KD, _LAM, _MU = thesis.FOPID_BASE
+_PF_K, _PF_Z, _PF_P = thesis.PREFILTER_FTC
+
+
 def _p(name, typ, default, lo, hi, units, desc) -> ParamSpec:
     return ParamSpec(name, typ, float(default), float(lo), float(hi), units, desc)
 
@@ -55,23 +61,23 @@ def _p(name, typ, default, lo, hi, units, desc) -> ParamSpec:
 TABLE: tuple[ParamSpec, ...] = (
     _p("CTL_MODE", "i", 0, 0, 3, "", "controller: 0 FOPID, 1 QFT (thesis eq. 4.1), 2 PID, "
        "3 open loop (u = reference, volts)"),
-    _p("FOPID_KP", "f", 175.6, 0, 1e6, "V/m", "FOPID proportional gain Kp"),
-    _p("FOPID_KI", "f", 106.6, 0, 1e6, "V/(m s^lambda)", "FOPID integral gain Ki"),
-    _p("FOPID_KD", "f", 169.4, 0, 1e6, "V s^mu/m", "FOPID derivative gain Kd"),
-    _p("FOPID_LAM", "f", 0.651, 0, 2, "", "FOPID integral order lambda"),
-    _p("FOPID_MU", "f", 0.168, 0, 2, "", "FOPID derivative order mu"),
+    _p("FOPID_KP", "f", _KP, 0, 1e6, "V/m", "FOPID proportional gain Kp"),
+    _p("FOPID_KI", "f", _KI, 0, 1e6, "V/(m s^lambda)", "FOPID integral gain Ki"),
+    _p("FOPID_KD", "f", _KD, 0, 1e6, "V s^mu/m", "FOPID derivative gain Kd"),
+    _p("FOPID_LAM", "f", _LAM, 0, 2, "", "FOPID integral order lambda"),
+    _p("FOPID_MU", "f", _MU, 0, 2, "", "FOPID derivative order mu"),
     _p("OUST_M", "i", 2, 1, 8, "", "Oustaloup M' (2M'+1 zero/pole pairs)"),
     _p("OUST_WB", "f", 0.01, 1e-6, 1e3, "rad/s", "Oustaloup band low edge"),
     _p("OUST_WH", "f", 1000.0, 1.0, 1e6, "rad/s", "Oustaloup band high edge"),
     _p("PF_ENABLE", "i", 0, 0, 1, "", "prefilter on (1) or identity (0)"),
-    _p("PF_K", "f", 2.4, 0, 1e9, "", "prefilter gain: PF_K prod(s+Zi)/prod(s+Pi)"),
-    _p("PF_NZ", "i", 1, 0, 4, "", "number of prefilter zeros used (PF_Z1..)"),
-    _p("PF_Z1", "f", 25.0, -1e5, 1e5, "rad/s", "prefilter zero 1: a value 25 means (s+25)"),
+    _p("PF_K", "f", _PF_K, 0, 1e9, "", "prefilter gain: PF_K prod(s+Zi)/prod(s+Pi)"),
+    _p("PF_NZ", "i", len(_PF_Z), 0, 4, "", "number of prefilter zeros used (PF_Z1..)"),
+    _p("PF_Z1", "f", _PF_Z[0], -1e5, 1e5, "rad/s", "prefilter zero 1: a value 25 means (s+25)"),
     *(_p(f"PF_Z{k}", "f", 0.0, -1e5, 1e5, "rad/s", f"prefilter zero {k}") for k in (2, 3, 4)),
-    _p("PF_NP", "i", 2, 0, 4, "", "number of prefilter poles used (PF_P1..)"),
-    _p("PF_P1", "f", 5.0, 0, 1e5, "rad/s", "prefilter pole 1: a value 5 means 1/(s+5)"),
+    _p("PF_NP", "i", len(_PF_P), 0, 4, "", "number of prefilter poles used (PF_P1..)"),
+    _p("PF_P1", "f", _PF_P[0], 0, 1e5, "rad/s", "prefilter pole 1: a value 5 means 1/(s+5)"),
     *(_p(f"PF_P{k}", "f", d, 0, 1e5, "rad/s", f"prefilter pole {k}")
-      for k, d in ((2, 12.0), (3, 0.0), (4, 0.0))),
+      for k, d in ((2, _PF_P[1]), (3, 0.0), (4, 0.0))),
     _p("LKM_ENABLE", "i", 1, 0, 1, "", "on-board d4 leakage monitor on"),
     _p("LKM_LEVEL", "i", 4, 1, 6, "", "wavelet detail level watched (4 = d4)"),
     _p("LKM_WIN", "i", 1000, 64, 100000, "samples", "monitor RMS window length"),

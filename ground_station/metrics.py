@@ -45,6 +45,8 @@ from typing import Any
 
 import numpy as np
 
+from ground_station.jsonable import jsonable
+
 __all__ = [
     "ENCODER_RESOLUTION_M",
     "Hunting",
@@ -52,7 +54,6 @@ __all__ = [
     "StepMetrics",
     "TrackingMetrics",
     "detect_hunting",
-    "json_ready",
     "segment_metrics",
     "settling_time",
     "step_metrics",
@@ -63,40 +64,13 @@ __all__ = [
 ENCODER_RESOLUTION_M = 32e-6
 
 
-def json_ready(value: Any) -> Any:
-    """A value made acceptable to ``json.dumps(..., allow_nan=False)``.
-
-    Parameters
-    ----------
-    value : object
-        A float, numpy scalar, list, tuple or dict (nested), or anything else.
-
-    Returns
-    -------
-    object
-        Non-finite floats as ``None``, numpy scalars as Python numbers, tuples as
-        lists; other values unchanged.
-    """
-    if isinstance(value, float | np.floating):
-        value = float(value)
-        return value if isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    if isinstance(value, list | tuple):
-        return [json_ready(v) for v in value]
-    if isinstance(value, dict):
-        return {k: json_ready(v) for k, v in value.items()}
-    return value
-
 
 class _AsDict:
     """Mixin: ``as_dict()`` for frozen result dataclasses."""
 
     def as_dict(self) -> dict[str, Any]:
         """Fields as a JSON-ready dict (NaN and inf become ``None``)."""
-        return {k: json_ready(v) for k, v in asdict(self).items()}  # type: ignore[call-overload]
+        return {k: jsonable(v) for k, v in asdict(self).items()}  # type: ignore[call-overload]
 
 
 @dataclass(frozen=True)

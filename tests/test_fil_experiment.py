@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 
 import numpy as np
 import pytest
+from waiting import wait_until
 
 from firmware_sim import engine
 from firmware_sim.node import run_args, setup_kwargs
@@ -207,9 +207,16 @@ def test_full_rate_samples_and_monitor_telemetry(link) -> None:
 
     with v.subscribe(on_msg, ["DEBUG_FLOAT_ARRAY", "NAMED_VALUE_FLOAT"]):
         rid = v.run_experiment(0, 0.005, 2.5)
-        time.sleep(0.3)
+        rec = v.fetch_record(rid)
+
+        def everything_arrived() -> bool:  # every sample batch and both monitor windows
+            with lock:
+                n = sum(int(b.data[0]) for b in batches if b.array_id == rid)
+                windows = sum(1 for m in named if _text(m.name) == "LEAK_D4")
+            return n >= rec.n_samples and windows >= 2
+
+        wait_until(everything_arrived, 10.0, "the run's telemetry")
     v.set_message_interval(mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY, -1)
-    rec = v.fetch_record(rid)
     mine = [b for b in batches if b.array_id == rid]
     decoded = [wire.unpack_samples(b) for b in mine]
     t = np.concatenate([d[0] for d in decoded])
@@ -233,22 +240,22 @@ def test_busy_and_abort_in_realtime(fwsim_factory) -> None:
     with connect(connect=[fw.endpoint]) as link:
         v = link.vehicle()
         errors = []
-        started = threading.Event()
+        progress: list[float] = []
 
         def long_run() -> None:
             try:
-                v.run_experiment(3, 0.003, 20.0, progress=lambda f: started.set())
+                v.run_experiment(3, 0.003, 20.0, progress=progress.append)
             except CommandFailed as exc:
                 errors.append(exc)
 
         th = threading.Thread(target=long_run)
         th.start()
-        assert started.wait(10)
+        wait_until(lambda: progress, 10.0, "the long run to start")
         # a second ground station is refused while the first one's run goes on
         with connect(connect=[fw.endpoint]) as other:
             with pytest.raises(CommandFailed, match="busy"):
                 other.vehicle().run_experiment(0, 0.005, 1.0)
-        time.sleep(0.3)
+        wait_until(lambda: max(progress) >= 0.02, 20.0, "2 % of the run (400 ticks)")
         v.abort()
         th.join(timeout=10)
         assert errors and "aborted by ground station" in str(errors[0])
@@ -259,16 +266,25 @@ def test_busy_and_abort_in_realtime(fwsim_factory) -> None:
 def test_message_intervals_and_requests(link) -> None:
     v = link.vehicle()
     v.set_message_interval("HEARTBEAT", 10.0)
-    t0 = time.monotonic()
-    n = sum(1 for _ in zip(range(8), v.messages(["HEARTBEAT"], timeout=2), strict=False))
-    assert n == 8 and time.monotonic() - t0 < 1.5  # 10 Hz, not 1 Hz
+    # the firmware's own 1 Hz SYS_STATUS is the clock: between two of them come about
+    # ten heartbeats at 10 Hz (one at 1 Hz), whatever the load on this machine
+    between, seen_status = 0, 0
+    for m in v.messages(["HEARTBEAT", "SYS_STATUS"], timeout=5):
+        if m.get_type() == "SYS_STATUS":
+            seen_status += 1
+            if seen_status == 2:
+                break
+        elif seen_status == 1:
+            between += 1
+    assert seen_status == 2 and between >= 8, between
     v.set_message_interval("HEARTBEAT", 0)  # back to the default 1 Hz
     with pytest.raises(CommandFailed, match="UNSUPPORTED"):
         v.request_message(mavlink.MAVLINK_MSG_ID_ATTITUDE)
     with pytest.raises(CommandFailed, match="UNSUPPORTED"):
         v.set_message_interval("ATTITUDE", 5.0)
+    v.run_experiment(0, 0.002, 0.1)
     st = v.request_message(mavlink.MAVLINK_MSG_ID_SYS_STATUS)
-    assert st.errors_count4 >= 0  # records stored
+    assert st.errors_count4 == len(v.log_entries()) >= 1  # errors_count4: records stored
 
 
 def test_ground_station_courtesies(link) -> None:
@@ -290,10 +306,7 @@ def test_log_erase_empties_the_list(link) -> None:
     v.run_experiment(0, 0.002, 0.2)
     assert v.log_entries()
     link.send(link.mav.log_erase_encode(v.sysid, 1), v.sysid)
-    deadline = time.monotonic() + 3
-    while v.log_entries() and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert v.log_entries() == []
+    wait_until(lambda: v.log_entries() == [], 5.0, "the record list to empty")
     assert v.run_experiment(0, 0.002, 0.2) == 1  # ids start again
 
 
@@ -341,10 +354,10 @@ def test_cold_engine_cache_keeps_the_link_up(fwsim_factory, tmp_path) -> None:
         th = threading.Thread(target=lambda: result.update(
             rid=v.run_experiment(0, 0.003, 0.5, progress=progress.append)))
         th.start()
-        time.sleep(0.3)
-        t0 = time.monotonic()
+        wait_until(lambda: progress, 60.0, "the keep-alive ack of the pending run")
+        # answered while the run still waits for the compile: not stuck behind it
         assert v.param_get("FOPID_KP") == pytest.approx(175.6, rel=1e-6)
-        assert time.monotonic() - t0 < 0.5  # not stuck behind the compile
+        assert th.is_alive() and max(progress) == 0.0
         th.join(timeout=120)
         assert result["rid"] == 1 and progress[0] == 0.0 and progress[-1] == 1.0
         assert v.fetch_record(1).n_samples == 500

@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 import zenoh
+from waiting import wait_until
 
 from firmware_sim.node import SYS_STATUS_NO_FAULT, SYS_STATUS_PRESENT
 from ground_station.embedded import free_port
@@ -68,9 +69,9 @@ def test_garbage_and_mutated_frames_never_crash_the_firmware(fwsim, link) -> Non
             else:
                 pub.put(b"\xfd" + bytes(rng.randrange(256) for _ in range(rng.randrange(40))))
         pub.put(b"\xfd\xff\x00" + good)  # a false start glued to a real frame
-        time.sleep(0.3)
+        # the real frame behind the garbage gets through
+        wait_until(lambda: v.param_get("FOPID_KI") == 99.0, 10.0, "the set behind the garbage")
     assert fwsim.alive()
-    assert v.param_get("FOPID_KI") == 99.0  # the real frame behind the garbage got through
     st = next(v.messages(["SYS_STATUS"], timeout=3))
     assert st.errors_comm > 0  # bad frames are counted
     assert v.param_set("FOPID_KI", 106.6) == pytest.approx(106.6)
@@ -92,11 +93,15 @@ def test_messages_addressed_to_another_system_are_ignored(fwsim, link) -> None:
         pub = z.declare_publisher(wire.key_in(v.sysid))
         pub.put(link.mav.param_set_encode(other, 1, b"FOPID_KD", 12.5, 9).pack(link.mav))
         pub.put(link.mav.log_erase_encode(other, 1).pack(link.mav))
-        time.sleep(0.3)
+        # a marker for us, behind them on the same publisher: once it took effect, the
+        # frames for the other system have been read (and ignored)
+        mu = v.param_get("FOPID_MU")
+        pub.put(link.mav.param_set_encode(v.sysid, 1, b"FOPID_MU", 0.25, 9).pack(link.mav))
+        wait_until(lambda: v.param_get("FOPID_MU") == 0.25, 10.0, "the marker set")
         assert v.param_get("FOPID_KD") == before
         pub.put(link.mav.param_set_encode(0, 1, b"FOPID_KD", 12.5, 9).pack(link.mav))
-        time.sleep(0.3)
-    assert v.param_get("FOPID_KD") == 12.5
+        wait_until(lambda: v.param_get("FOPID_KD") == 12.5, 10.0, "the broadcast set")
+    assert v.param_set("FOPID_MU", mu) == pytest.approx(mu)
     assert v.param_set("FOPID_KD", before) == pytest.approx(before)
 
 
@@ -135,17 +140,14 @@ def test_signing_accepts_signed_and_refuses_the_rest(fwsim_factory, tmp_path) ->
         with zenoh.open(_peer(fw.endpoint)) as z:
             pub = z.declare_publisher(wire.key_in(11))
             pub.put(frame_a)
-            time.sleep(0.2)
-            assert v.param_get("FOPID_KP") == 150.0
+            wait_until(lambda: v.param_get("FOPID_KP") == 150.0, 10.0, "the signed set")
             pub.put(frame_b)
-            time.sleep(0.2)
-            assert v.param_get("FOPID_KP") == 160.0
+            wait_until(lambda: v.param_get("FOPID_KP") == 160.0, 10.0, "the next signed set")
             since = time.monotonic()
             pub.put(frame_a)  # the replay
-            time.sleep(0.2)
+            wait_until(lambda: "refused replay PARAM_SET: replayed signature" in
+                       [t for _, _, t in link.statustexts(11, since)], 10.0, "the refusal")
             assert v.param_get("FOPID_KP") == 160.0
-        texts = [t for _, _, t in link.statustexts(11, since)]
-        assert "refused replay PARAM_SET: replayed signature" in texts, texts
         deadline = time.monotonic() + 5
         for st in v.messages(["SYS_STATUS"], timeout=3):
             # errors_count1..3: unsigned, bad signature, replay refusals
@@ -181,11 +183,9 @@ def test_failsafe_entry_and_recovery(fwsim_factory) -> None:
         assert rec.meta["aborted"] and 300 < rec.n_samples < 5000  # 0.5 s + detection
         link.heartbeat_enabled = True
         link.send_heartbeat()
-        deadline = time.monotonic() + 5
-        while not any(t.startswith("FAILSAFE cleared: ground-station link back")
-                      for _, _, t in link.statustexts(v.sysid, since)):
-            assert time.monotonic() < deadline, "failsafe did not clear"
-            time.sleep(0.05)
+        wait_until(lambda: any(t.startswith("FAILSAFE cleared: ground-station link back")
+                               for _, _, t in link.statustexts(v.sysid, since)), 10.0,
+                   "the failsafe to clear")
         assert v.run_experiment(0, 0.002, 0.3) > exc.value.record_id  # control is back
         # our 1 Hz heartbeat is slower than the 0.5 s time-out: off, or it trips again
         v.param_set("FS_GCS_TOUT", 0.0)
@@ -357,19 +357,19 @@ def test_hostile_but_valid_messages_never_crash_the_firmware(fwsim, link) -> Non
         pub = z.declare_publisher(wire.key_in(v.sysid))
         for _ in range(60):
             pub.put(b"".join(m.pack(mav) for m in _fuzz_messages(mav, rng, v.sysid)))
-            time.sleep(0.005)
-        time.sleep(0.5)
+        # a marker behind them on the same publisher: once it took effect, all were read
+        pub.put(mav.param_set_encode(v.sysid, 1, b"SIM_SEED", 4321, 6).pack(mav))
+        wait_until(lambda: v.param_get("SIM_SEED") == 4321, 20.0, "the marker set")
     assert fwsim.alive()
     v.params_reset()
     assert v.param_get("FOPID_KP") == pytest.approx(175.6, rel=1e-6)
     v.abort()  # whatever the fuzz started is stopped; the firmware still runs experiments
-    deadline = time.monotonic() + 10
-    while True:
+    def a_run() -> int | None:
         try:
-            rid = v.run_experiment(0, 0.002, 0.2)
-            break
-        except RejectedError:
-            assert time.monotonic() < deadline
-            time.sleep(0.2)
+            return v.run_experiment(0, 0.002, 0.2)
+        except RejectedError:  # busy: what the fuzz started is still being aborted
+            return None
+
+    rid = wait_until(a_run, 10.0, "a run to be accepted")
     assert v.fetch_record(rid).n_samples == 200
     assert "Traceback" not in fwsim.log()

@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from waiting import wait_until
 
 from firmware_sim.params import BY_NAME, TABLE
 from ground_station.errors import LinkError, RejectedError
@@ -169,7 +170,9 @@ def test_kill9_during_saves_loses_nothing_acknowledged(fwsim_factory, tmp_path) 
 
             th = threading.Thread(target=_hammer, args=(v, 1000.0 * (round_ + 1), stop, acked))
             th.start()
-            time.sleep(0.3 + 0.4 * rng.random())
+            # kill after a random number of acknowledged saves: mid-stream, some in flight
+            n_acked = int(rng.integers(3, 20))
+            wait_until(lambda a=acked, n=n_acked: len(a) >= n, 30.0, f"{n_acked} acknowledged sets")
             fw.kill(signal.SIGKILL)
             stop.set()
         th.join(timeout=15)  # the link is closed: the set in flight fails at once

@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 from pymavlink import mavutil
+from waiting import wait_until
 
 from firmware_sim.params import TABLE
 from ground_station.link import connect
@@ -33,11 +34,6 @@ def _mavproxy() -> str:
     return path
 
 
-def _wait_for(done, seconds: float) -> None:
-    """Poll ``done()`` every 0.2 s until it is true or ``seconds`` have passed."""
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline and not done():
-        time.sleep(0.2)
 
 
 @pytest.fixture
@@ -114,9 +110,10 @@ def test_mavproxy_sees_the_vehicle_and_its_parameters(udp_fwsim, tmp_path) -> No
     parm = tmp_path / "mav.parm"
     tlog = tmp_path / "mav.tlog"
     try:
-        _wait_for(lambda: parm.exists() and parm.stat().st_size, 40)
+        wait_until(lambda: parm.exists() and parm.stat().st_size, 40,
+                   "MAVProxy's parameter file")
         # its modules have judged several SYS_STATUS (1 Hz) before we read what it said
-        _wait_for(lambda: _sys_status_count(tlog) >= 2, 10)
+        wait_until(lambda: _sys_status_count(tlog) >= 2, 10, "two SYS_STATUS in the tlog")
         sys_status_seen = _sys_status_count(tlog)
     finally:
         proc.terminate()
@@ -148,11 +145,13 @@ def test_mavproxy_signing_setup_interoperates(fwsim_factory, tmp_path) -> None:
         stderr=subprocess.STDOUT, text=True)
     parm = tmp_path / "mav.parm"
     try:
-        _wait_for(lambda: parm.exists() and parm.stat().st_size, 30)
+        wait_until(lambda: parm.exists() and parm.stat().st_size, 30,
+                   "MAVProxy's parameter file")
         proc.stdin.write("param set FOPID_KP 150\n")
         proc.stdin.flush()
         store = fw.state_dir / "params.json"
-        _wait_for(lambda: store.exists() and '"FOPID_KP": 150.0' in store.read_text(), 10)
+        wait_until(lambda: store.exists() and '"FOPID_KP": 150.0' in store.read_text(), 10,
+                   "the set from MAVProxy in the store")
     finally:
         proc.terminate()
         out = proc.communicate(timeout=10)[0]

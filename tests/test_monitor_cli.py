@@ -23,6 +23,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from rich.console import Console
+from waiting import wait_until
 
 from ground_station import telemetry as monitor
 from ground_station.controller_params import GAIN_PARAMS
@@ -370,12 +371,6 @@ def _start_monitor_thread(link, **kwargs):
     return th, stop, model, result, ready
 
 
-def _wait(cond, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(0.05)
 
 
 @pytest.mark.fil
@@ -390,11 +385,14 @@ def test_live_screen_of_two_firmware_and_its_replay_is_the_same(fwsim_factory, t
         link.wait_vehicles(2, timeout=15)
         th, stop, model, result, ready = _start_monitor_thread(
             link, console=console, tlog=tlog, refresh=0.1, ping_interval=0.3)
-        _wait(lambda: ready >= {1, 2}, 15, "the monitor to switch telemetry on")
+        wait_until(lambda: ready >= {1, 2}, 15, "the monitor to switch telemetry on")
         v2 = link.vehicle(2)
         rid = v2.run_experiment(0, 0.005, 1.0)
         rec = v2.fetch_record(rid)
-        time.sleep(1.0)  # pings answered, heartbeats counted
+        wait_until(lambda: all(model.vehicles[s].health.latency_s is not None for s in (1, 2))
+                   and model.vehicles[2].exp_state == "done"
+                   and model.vehicles[2].samples == rec.n_samples, 15,
+                   "pings answered and the run's last batch")
         stop.set()
         th.join(timeout=20)
     assert result["run"].model is model
@@ -439,14 +437,14 @@ def test_failsafe_and_its_recovery_on_screen(fwsim):
         console = Console(record=True, width=120, file=io.StringIO(), color_system=None)
         th, stop, model, result, ready = _start_monitor_thread(link, console=console,
                                                                refresh=0.1)
-        _wait(lambda: ready, 15, "the monitor to start")
+        wait_until(lambda: ready, 15, "the monitor to start")
         # the firmware arms its failsafe on the first ground-station heartbeat it hears
         link.send_heartbeat()
-        time.sleep(0.1)
         link.heartbeat_enabled = False
-        _wait(lambda: 1 in model.vehicles and model.vehicles[1].failsafe, 10,
+        wait_until(lambda: 1 in model.vehicles and model.vehicles[1].failsafe, 10,
               "the firmware to report failsafe")
-        time.sleep(1.2)  # a CRITICAL heartbeat too
+        wait_until(lambda: model.vehicles[1].system_status == 5, 10,  # MAV_STATE_CRITICAL
+                   "a CRITICAL heartbeat")
         stop.set()
         th.join(timeout=20)
         rows = {r[0]: r for r in table_rows(console.export_text()) if len(r) == 7}
@@ -460,9 +458,10 @@ def test_failsafe_and_its_recovery_on_screen(fwsim):
         console2 = Console(record=True, width=120, file=io.StringIO(), color_system=None)
         th, stop, model2, result, ready = _start_monitor_thread(link, console=console2,
                                                                 refresh=0.1)
-        _wait(lambda: any(e.text.startswith("FAILSAFE cleared") for e in list(model2.events)),
+        wait_until(lambda: any(e.text.startswith("FAILSAFE cleared") for e in list(model2.events)),
               10, "the firmware to clear failsafe")
-        time.sleep(1.2)
+        wait_until(lambda: model2.vehicles[1].system_status == 3  # MAV_STATE_STANDBY
+                   and not model2.vehicles[1].failsafe, 10, "a STANDBY heartbeat")
         stop.set()
         th.join(timeout=20)
     text = console2.export_text()
@@ -628,18 +627,18 @@ def test_leakage_alarm_shows_live(fwsim):
         vehicle = link.vehicle(timeout=15)
         th, stop, model, result, ready = _start_monitor_thread(link, console=console,
                                                                refresh=0.1)
-        _wait(lambda: ready, 15, "the monitor to start")
-        vehicle.run_experiment(3, 0.005, 4.0, seed=1)  # healthy sine
+        wait_until(lambda: ready, 15, "the monitor to start")
+        rid = vehicle.run_experiment(3, 0.005, 4.0, seed=1)  # healthy sine
+        last_d4 = np.float32(vehicle.fetch_record(rid).meta["monitor"]["d4"][-1])
         # the model knows a firmware from its first frame on: under load that can come late
-        _wait(lambda: 1 in model.vehicles and model.vehicles[1].leak_d4 is not None, 5,
-              "a LEAK_D4 window value")
-        time.sleep(0.3)
+        wait_until(lambda: 1 in model.vehicles and model.vehicles[1].leak_d4 == last_d4, 10,
+                   "the run's last LEAK_D4 window value")
         healthy_d4 = model.vehicles[1].leak_d4
         assert not model.vehicles[1].alarm
         vehicle.param_set("LKM_BASE", healthy_d4)
         vehicle.run_experiment(3, 0.005, 4.0, seed=1, leak_ki=5e-8)  # 6.7 L/min at 5 MPa
-        _wait(lambda: model.vehicles[1].alarm, 5, "the leakage alarm")
-        time.sleep(0.3)
+        wait_until(lambda: model.vehicles[1].alarm and model.vehicles[1].exp_state == "done"
+                   and model.vehicles[1].exp_record == 2, 10, "the alarm and the run's end")
         stop.set()
         th.join(timeout=20)
     v = model.vehicles[1]
@@ -673,10 +672,10 @@ def test_gcs_monitor_in_a_real_terminal_under_tmux(fwsim, tmp_path):
                               capture_output=True, text=True, timeout=20).stdout
 
     try:
-        _wait(lambda: THESIS_GAINS in pane(), 20, "the gains on the tmux screen")
+        wait_until(lambda: THESIS_GAINS in pane(), 20, "the gains on the tmux screen")
         with connect(connect=[fwsim.endpoint]) as link:
             rid = link.vehicle(timeout=10).run_experiment(0, 0.005, 1.0)
-        _wait(lambda: f"RUN_EXPERIMENT done: record {rid}" in pane(), 10,
+        wait_until(lambda: f"RUN_EXPERIMENT done: record {rid}" in pane(), 10,
               "the experiment's end on the tmux screen")
         screen = pane()
     finally:
@@ -717,7 +716,7 @@ def test_progress_and_sample_rate_of_a_realtime_experiment(fwsim_factory):
         # JSON lines in one run, the screen of a run stopped mid-experiment in another
         th, stop, model, result, ready = _start_monitor_thread(
             link, json_out=sink, json_interval=0.25, refresh=0.05)
-        _wait(lambda: ready, 15, "the monitor to start")
+        wait_until(lambda: ready, 15, "the monitor to start")
         exp = threading.Thread(target=lambda: result.setdefault(
             "rid", vehicle.run_experiment(0, 0.004, 3.0)), daemon=True)
         exp.start()
@@ -725,13 +724,14 @@ def test_progress_and_sample_rate_of_a_realtime_experiment(fwsim_factory):
             v = model.vehicles.get(3)
             return v is not None and v.exp_state == "running" and (v.exp_progress or 0) > 30
 
-        _wait(under_way, 10, "the experiment under way")
+        wait_until(under_way, 10, "the experiment under way")
         th2, stop2, model2, result2, _ = _start_monitor_thread(link, console=console,
                                                                refresh=0.05, duration=0.8)
         th2.join(timeout=20)
         exp.join(timeout=20)
-        _wait(lambda: model.vehicles[3].samples >= 3000, 5, "the last sample batches")
-        time.sleep(0.3)
+        wait_until(lambda: model.vehicles[3].samples >= 3000
+                   and model.vehicles[3].exp_state == "done", 10,
+                   "the last sample batches and the final ack")
         stop.set()
         th.join(timeout=20)
     lines = [(w, ln["vehicles"][0]) for w, ln in sink.stamped if ln["vehicles"]]

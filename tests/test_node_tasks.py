@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import pytest
 
 from firmware_sim.node.tasks import Task, TaskTable
@@ -41,16 +39,16 @@ def test_a_task_switched_off_does_not_run_and_a_new_period_starts_now():
 
 
 def test_overruns_are_counted_against_the_budget():
+    # budgets no run can meet (negative) and none can miss: the count, not the clock
     table = TaskTable([
-        Task("slow", 0.1, lambda now: time.sleep(0.002), budget_us=100.0),
-        Task("quick", 0.1, lambda now: None, budget_us=1e6),
+        Task("tight", 0.1, lambda now: None, budget_us=-1.0),
+        Task("loose", 0.1, lambda now: None, budget_us=1e9),
     ])
     for step in range(3):
         table.run_due(step * 0.1)
     rep = {r["name"]: r for r in table.report()}
-    assert rep["slow"]["runs"] == 3 and rep["slow"]["overruns"] == 3
-    assert rep["slow"]["max_us"] >= 2000.0
-    assert rep["quick"]["overruns"] == 0
+    assert rep["tight"]["runs"] == 3 and rep["tight"]["overruns"] == 3
+    assert rep["loose"]["runs"] == 3 and rep["loose"]["overruns"] == 0
 
 
 def test_task_names_are_unique():

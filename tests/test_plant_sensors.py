@@ -4,19 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from numba import njit
 
 from firmware_sim.plant import (
-    config_array,
     encoder_count,
     encoder_position,
-    initial_state,
     leak_schedule,
     load_plant_config,
     load_schedule,
-    measure,
-    pressure_noise,
-    seed_noise,
+    pressure_noise_draws,
+    pressure_reading,
 )
 
 RES = 3.2e-5
@@ -33,39 +29,41 @@ def test_encoder_rounds_to_the_nearest_count():
     assert abs(np.mean(q - x)) < RES / 20  # no bias
 
 
-@njit(cache=True)
-def _draw(seed, std, n):
-    seed_noise(seed)
-    out = np.empty(n)
-    for i in range(n):
-        out[i] = pressure_noise(std)
-    return out
+def test_pressure_noise_draws_are_seeded_gaussian_pairs():
+    a, b = pressure_noise_draws(1, 0, 20000), pressure_noise_draws(1, 0, 20000)
+    assert a.shape == (20000, 2) and np.array_equal(a, b)
+    assert not np.array_equal(a, pressure_noise_draws(2, 0, 20000))
+    assert not np.array_equal(a, pressure_noise_draws(1, 7, 20000))  # SIM_SEED mixes in
+    assert np.std(a) == pytest.approx(1.0, rel=0.02) and abs(np.mean(a)) < 0.02
+    assert abs(np.corrcoef(a[:, 0], a[:, 1])[0, 1]) < 0.03  # P1 and P2 independent
 
 
-def test_pressure_noise_is_seeded_gaussian():
-    a, b, c = _draw(1, 5e3, 20000), _draw(1, 5e3, 20000), _draw(2, 5e3, 20000)
-    assert np.array_equal(a, b) and not np.array_equal(a, c)
-    assert np.std(a) == pytest.approx(5e3, rel=0.03) and abs(np.mean(a)) < 100
-    assert np.all(_draw(1, 0.0, 10) == 0.0)
+def test_pressure_reading_adds_scaled_noise_and_nothing_without_it():
+    assert pressure_reading(1e7, 5e3, 0.5) == 1e7 + 2.5e3
+    assert pressure_reading(1e7, 0.0, 3.0) == 1e7
 
 
-@njit(cache=True)
-def _measure_twice(x, p, seed):
-    seed_noise(seed)
-    return measure(x, p), measure(x, p)
+def test_the_engine_reads_these_sensors():
+    # the noise does not act on the plant (the loop reads only the encoder), so a run
+    # without noise gives the true pressures: the noisy run's P1/P2 are exactly the
+    # readings of those with the engine's own draws, and y sits on the encoder's grid
+    from firmware_sim.engine import make_setup, simulate
 
+    def run(noise_p: float) -> dict:
+        setup = make_setup(profile=0, amplitude=1.001e-3, duration=0.3, seed=3,
+                           plant={"noise_p": noise_p})
+        return setup, simulate(setup).columns()
 
-def test_measure_quantises_position_and_adds_noise():
-    cfg = load_plant_config(noise_p=1e4)
-    p = config_array(cfg)
-    x = initial_state(cfg)
-    x[0] = 1.001e-3
-    (y, p1, p2), (y2, p1b, _) = _measure_twice(x, p, 5)
-    assert y == y2 == encoder_position(1.001e-3, RES)
-    assert p1 != x[2] and p2 != x[3] and p1 != p1b
-    assert abs(p1 - x[2]) < 6e4
-    (y, p1, p2), _ = _measure_twice(x, config_array(load_plant_config(noise_p=0.0)), 5)
-    assert (p1, p2) == (x[2], x[3])
+    setup, noisy = run(1e4)
+    _, clean = run(0.0)
+    draws = pressure_noise_draws(3, setup.plant_seed, setup.n_ticks)
+    assert np.array_equal(noisy["y"], clean["y"])
+    assert np.array_equal(noisy["y"], [encoder_position(v, RES) for v in noisy["y"]])
+    for j, col in enumerate(("P1", "P2")):
+        want = [pressure_reading(pt, 1e4, z) for pt, z in zip(clean[col], draws[:, j],
+                                                             strict=True)]
+        assert np.array_equal(noisy[col], want)
+        assert not np.array_equal(noisy[col], clean[col])
 
 
 def test_load_schedule_step_and_sine():

@@ -77,7 +77,7 @@ def spec_for(name: str, controller: str = "fopid", pool=CASES) -> RunSpec:
 # ------------------------------------------------------------------------ matrix
 
 
-def test_full_matrix_covers_issue_9():
+def test_full_matrix_covers_the_chapter_5_cases():
     specs = build_matrix()
     assert len(specs) == len(CASES) * len(CONTROLLERS)
     assert [s.index for s in specs] == list(range(len(specs)))

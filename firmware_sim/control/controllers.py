@@ -33,6 +33,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from shared import thesis
 from shared.fractional import fopid_branches, fopid_freqresp, zpk_freqresp
 
 from .discretize import tustin_sections
@@ -60,21 +61,22 @@ __all__ = [
 MODE_FOPID, MODE_QFT, MODE_PID, MODE_OPEN = 0, 1, 2, 3
 MODES = {MODE_FOPID: "fopid", MODE_QFT: "qft", MODE_PID: "pid", MODE_OPEN: "open"}
 
-#: Thesis eq. 5.54, the IFT base design [Kp, Ki, Kd, lam, mu].
-FOPID_THESIS = (175.6, 106.6, 169.4, 0.651, 0.168)
+#: Thesis eq. 5.54, the IFT base design [Kp, Ki, Kd, lam, mu] (shared.thesis).
+FOPID_THESIS = thesis.FOPID_BASE
 #: Thesis eq. 6.8, the fault-tolerant controller.
-FTC_THESIS = (175.6, 1161.4, 169.4, 0.859, 0.168)
+FTC_THESIS = thesis.FTC
 #: Thesis eq. 4.1: the QFT controller (zeros, poles, gain), roots in rad/s.
-_QFT_WD = np.sqrt(250.0**2 - 112.5**2)
+_QFT_K, _QFT_Z, _QFT_P, ((_QFT_B, _QFT_C),) = thesis.QFT_CONTROLLER
+_QFT_WD = np.sqrt(_QFT_C - (_QFT_B / 2) ** 2)
 QFT_ZPK = (
-    np.array([-4.7, -42.0]),
-    np.array([0.0, -29.0, -112.5 + 1j * _QFT_WD, -112.5 - 1j * _QFT_WD]),
-    3.21e7,
+    np.array([0.0 - z for z in _QFT_Z]),
+    np.array([*(0.0 - p for p in _QFT_P), -_QFT_B / 2 + 1j * _QFT_WD, -_QFT_B / 2 - 1j * _QFT_WD]),
+    _QFT_K,
 )
 #: Thesis eq. 6.18: prefilter 2.4 (s+25) / ((s+5)(s+12)), as (k, zeros, poles).
-PREFILTER_THESIS = (2.4, (25.0,), (5.0, 12.0))
+PREFILTER_THESIS = thesis.PREFILTER_FTC
 #: Thesis eq. 4.2: the QFT design's prefilter 23 (s+13) / ((s+7.5)(s+40)).
-PREFILTER_QFT = (23.0, (13.0,), (7.5, 40.0))
+PREFILTER_QFT = thesis.PREFILTER_QFT
 
 _UM = 1e-6  # m per um: V/m gains -> V/um on the integer input format
 _IN = 2.0**POS_FRAC  # LSB per um

@@ -8,7 +8,7 @@ Public catalogue (implementations in the submodules):
   spring with gap, end stops, load actuator, leakage).
 - ``integrator``: :func:`plant_tick` (one 1 ms tick, RK4 substeps, in place),
   :func:`initial_state`, :func:`leak_flow`, :func:`leak_flow_lpm`, ``N_STATES`` (7).
-- ``sensors``: encoder quantisation and seeded pressure noise.
+- ``sensors``: what the tick reads: encoder counts and noisy pressures (seeded draws).
 - ``schedules``: :func:`load_schedule`, :func:`leak_schedule` (per tick, NumPy).
 """
 
@@ -23,7 +23,7 @@ from .integrator import (
     plant_tick,
 )
 from .schedules import leak_schedule, load_schedule
-from .sensors import encoder_count, encoder_position, measure, pressure_noise, seed_noise
+from .sensors import encoder_count, encoder_position, pressure_noise_draws, pressure_reading
 
 __all__ = [
     "DEFAULT_TOML",
@@ -40,9 +40,8 @@ __all__ = [
     "leak_schedule",
     "load_plant_config",
     "load_schedule",
-    "measure",
     "plant_run",
     "plant_tick",
-    "pressure_noise",
-    "seed_noise",
+    "pressure_noise_draws",
+    "pressure_reading",
 ]

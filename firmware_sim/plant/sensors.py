@@ -1,11 +1,16 @@
-"""Sensors of the simulated actuator (compiled).
+"""Sensors of the simulated actuator: what the firmware's tick reads (compiled).
 
 - Encoder: position rounded to the nearest count of ``encoder_res`` (0.032 mm,
   thesis ch. 5), so the reading error is within +-res/2 and has zero mean.
 - Pressure transducers: the true chamber pressure plus Gaussian noise of
-  standard deviation ``noise_p``, drawn from numba's own generator. Numba keeps
-  its generator apart from NumPy's; :func:`seed_noise` seeds it from inside
-  compiled code, so one seed reproduces an experiment bit for bit.
+  standard deviation ``noise_p``. The standard normal draws are made before a
+  run (:func:`pressure_noise_draws`, NumPy's seeded generator), one pair per
+  tick, so a run is bit-identical however it is chunked and whatever runs
+  beside it; :func:`pressure_reading` applies one draw.
+
+:func:`firmware_sim.engine` calls :func:`encoder_count` and
+:func:`pressure_reading` in its tick, and :func:`pressure_noise_draws` when it
+sets a run up.
 """
 
 from __future__ import annotations
@@ -15,15 +20,11 @@ import math
 import numpy as np
 from numba import njit
 
-from .config import P_ENCODER_RES, P_NOISE_P
-from .model import P_1, P_2, X_P
-
 __all__ = [
-    "encoder_position",
     "encoder_count",
-    "seed_noise",
-    "pressure_noise",
-    "measure",
+    "encoder_position",
+    "pressure_noise_draws",
+    "pressure_reading",
 ]
 
 
@@ -36,31 +37,31 @@ def encoder_count(x_p, res):
 @njit(cache=True)
 def encoder_position(x_p, res):
     """Quantised position, m: ``x_p`` rounded to the nearest multiple of ``res``."""
-    return res * math.floor(x_p / res + 0.5)
+    return encoder_count(x_p, res) * res
 
 
 @njit(cache=True)
-def seed_noise(seed):
-    """Seed numba's generator (the one :func:`pressure_noise` draws from)."""
-    np.random.seed(seed)
+def pressure_reading(p_true, std, draw):
+    """A transducer's reading, Pa: ``p_true + std * draw`` (``draw`` standard normal)."""
+    return p_true + std * draw
 
 
-@njit(cache=True)
-def pressure_noise(std):
-    """One noise sample, Pa (0 when ``std`` is 0, without drawing)."""
-    if std == 0.0:
-        return 0.0
-    return std * np.random.standard_normal()
+def pressure_noise_draws(seed: int, plant_seed: int, n_ticks: int) -> np.ndarray:
+    """The standard normal draws of a run: ``(n_ticks, 2)``, P1 then P2 per tick.
 
+    Parameters
+    ----------
+    seed : int
+        The experiment's seed.
+    plant_seed : int
+        SIM_SEED of the plant, mixed in.
+    n_ticks : int
+        Ticks of the run.
 
-@njit(cache=True)
-def measure(x, p):
-    """What the firmware reads: (position m, P1 Pa, P2 Pa), quantised and noisy.
-
-    Draws two noise samples (P1 then P2) per call when ``noise_p > 0``.
+    Returns
+    -------
+    ndarray
+        From ``numpy.random.default_rng((seed, plant_seed))``.
     """
-    y = encoder_position(x[X_P], p[P_ENCODER_RES])
-    std = p[P_NOISE_P]
-    p1 = x[P_1] + pressure_noise(std)
-    p2 = x[P_2] + pressure_noise(std)
-    return y, p1, p2
+    rng = np.random.default_rng((int(seed), int(plant_seed)))
+    return rng.standard_normal((int(n_ticks), 2))

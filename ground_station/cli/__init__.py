@@ -39,16 +39,9 @@ COMMANDS: dict[str, str] = {
 
 
 def _available_modules() -> dict[str, object]:
-    modules = {}
-    for name, module_name in COMMANDS.items():
-        try:
-            modules[name] = importlib.import_module(f"ground_station.cli.{module_name}")
-        except ModuleNotFoundError as exc:
-            # A command whose module is not there yet is simply not offered;
-            # any other import error is a bug and must surface.
-            if exc.name != f"ground_station.cli.{module_name}":
-                raise
-    return modules
+    """Every sub-command's module (an import error is a bug and surfaces)."""
+    return {name: importlib.import_module(f"ground_station.cli.{module_name}")
+            for name, module_name in COMMANDS.items()}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -22,7 +22,7 @@ import sys
 from collections.abc import Callable, Iterator
 from typing import Any
 
-__all__ = ["add_link_options", "open_link", "emit", "progress", "to_jsonable", "console",
+__all__ = ["add_link_options", "open_link", "emit", "progress", "console",
            "link_defaults", "endpoint_arg", "sysid_arg", "timeout_arg", "table", "finite_arg",
            "count_arg"]
 
@@ -187,28 +187,14 @@ def open_link(args: argparse.Namespace, *, embedded_args: tuple[str, ...] = ()) 
         yield link
 
 
-def to_jsonable(value: Any) -> Any:
-    """Numpy arrays/scalars to lists/numbers, NaN/Inf to null (strict JSON)."""
-    # numpy values exist only once numpy is loaded: a command that never computed
-    # (gcs params get) need not import it to print its answer
-    np = sys.modules.get("numpy")
-    if isinstance(value, dict):
-        return {str(k): to_jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [to_jsonable(v) for v in value]
-    if np is not None and isinstance(value, np.ndarray):
-        return to_jsonable(value.tolist())
-    if np is not None and isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def emit(args: argparse.Namespace, data: dict, render: Callable[[], None]) -> None:
     """``--json``: print ``data`` as one JSON document; otherwise call ``render()``."""
     if _opt(args, "json"):
-        json.dump(to_jsonable(data), sys.stdout, allow_nan=False)
+        from ground_station.jsonable import jsonable
+
+        json.dump(jsonable(data), sys.stdout, allow_nan=False)
         sys.stdout.write("\n")
         sys.stdout.flush()
     else:

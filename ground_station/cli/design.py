@@ -17,6 +17,7 @@ from typing import Any
 
 from ground_station.cli import common
 from ground_station.errors import GcsError
+from ground_station.jsonable import jsonable
 
 __all__ = ["add_parser", "run", "add_design_options", "settings_from_args", "render"]
 
@@ -158,7 +159,7 @@ def execute(args: argparse.Namespace) -> dict[str, Any]:
             data, extra = run_design(runner, settings, progress=bar)
     if not args.no_report:
         data["report"] = str(write_report(data, extra, args.out))
-    data = common.to_jsonable(data)
+    data = jsonable(data)
     Path(args.out).mkdir(parents=True, exist_ok=True)
     (Path(args.out) / "design.json").write_text(json.dumps(data, indent=1, allow_nan=False))
     return data

@@ -37,6 +37,7 @@ import numpy as np
 from ground_station.controller_params import GAIN_PARAMS, gain_params, prefilter_params
 from ground_station.errors import GcsError, RejectedError
 from ground_station.fleet import Fleet, FleetLane
+from ground_station.jsonable import jsonable
 
 __all__ = [
     "ExperimentSpec",
@@ -59,7 +60,6 @@ __all__ = [
 PROFILE_STEP, PROFILE_ALTERNATING, PROFILE_RANDOM, PROFILE_SINE = 0, 1, 2, 3
 PROFILE_VARIABLE, PROFILE_SPECIAL, PROFILE_CHIRP = 4, 5, 6
 
-#: the firmware parameters of rho = [Kp, Ki, Kd, lambda, mu]
 #: parameters every experiment sets (defaults of firmware_sim/params.py)
 RESET_PARAMS = {"SIM_LEAK_T0": 0.0, "SIM_LEAK_RAMP": 0.0, "SUP_ERR_MAX": 0.05}
 
@@ -222,7 +222,7 @@ class _Store:
         path = self.folder / f"{res.spec.key()}.npz"
         tmp = path.with_name(path.name + ".tmp.npz")
         meta = json.dumps(
-            {"spec": res.spec.canonical(), "meta": _jsonable(res.meta)}, sort_keys=True
+            {"spec": res.spec.canonical(), "meta": jsonable(res.meta, default=str)}, sort_keys=True
         )
         with open(tmp, "wb") as fh:
             np.savez(fh, __meta__=np.array(meta), **res.columns)
@@ -230,17 +230,6 @@ class _Store:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
 
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (np.floating, float)):
-        return float(obj) if math.isfinite(float(obj)) else None
-    if isinstance(obj, (np.integer, int, bool, str)) or obj is None:
-        return obj.item() if isinstance(obj, np.generic) else obj
-    return str(obj)
 
 
 class Lane(FleetLane):

@@ -11,12 +11,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
-import numpy as np
 from rich.console import Console, Group
 from rich.live import Live
 from rich.text import Text
 
 from ground_station.controller_params import GAIN_PARAMS
+from ground_station.jsonable import jsonable
 from ground_station.telemetry.model import MonitorModel
 from ground_station.telemetry.screen import render
 from ground_station.telemetry.tap import FrameTap
@@ -28,28 +28,14 @@ __all__ = ["MonitorRun", "param_ping", "run_monitor"]
 
 
 def emit_json(model: MonitorModel, out: TextIO, now: float, seen_events: int) -> int:
-    snap = _clean_nan(model.snapshot(now))
+    snap = jsonable(model.snapshot(now))
     new = model.events_total - seen_events
     snap["events"] = [e.to_json() for e in list(model.events)[-new:]] if new > 0 else []
-    out.write(json.dumps(snap, allow_nan=False, default=_json_default) + "\n")
+    out.write(json.dumps(snap, allow_nan=False) + "\n")
     out.flush()
     return model.events_total
 
 
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
-
-
-def _clean_nan(obj: Any) -> Any:
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _clean_nan(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_clean_nan(v) for v in obj]
-    return obj
 
 
 def param_ping(link: Any, sysid: int, name: str = "FOPID_KP") -> None:

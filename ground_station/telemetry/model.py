@@ -299,10 +299,6 @@ class MonitorModel:
         if handler is not None:
             handler(v, msg, t)
 
-    def feed_all(self, items: Iterable[tuple[Any, float]]) -> None:
-        """Feed ``(msg, t)`` pairs in order."""
-        for msg, t in items:
-            self.feed(msg, t)
 
     def _from_gcs(self, kind: str, msg: Any, t: float) -> None:
         # Remember when a ground station asked for a parameter, to time the answer.

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
+from ground_station.jsonable import finite_or_none
 from ground_station.studies.leak.analysis import LevelSummary
 from ground_station.studies.leak.config import (
     N_DETAIL,
@@ -27,11 +27,6 @@ __all__ = [
 ]
 
 
-def _finite_or_none(v: float | None) -> float | None:
-    if v is None or not math.isfinite(v):
-        return None
-    return float(v)
-
 
 def study_json(res: StudyResult) -> dict[str, Any]:
     """The ``gcs leak-study --json`` object (keys as docs/contract.md, plus extras)."""
@@ -44,7 +39,7 @@ def study_json(res: StudyResult) -> dict[str, Any]:
             "runs": lv.runs,
             "rms_d": [float(v) for v in lv.rms_d],
             "rms_d_std": [float(v) for v in lv.rms_d_std],
-            "delta": [_finite_or_none(float(v)) for v in lv.delta],
+            "delta": [finite_or_none(float(v)) for v in lv.delta],
         }
 
     first = res.config.profiles[0]
@@ -61,17 +56,17 @@ def study_json(res: StudyResult) -> dict[str, Any]:
             "threshold_pct": det.threshold_pct,
             "leak_lpm": det.levels_lpm,
             "detection_rate": det.detection_rate,
-            "time_to_alarm_s": [_finite_or_none(v) for v in det.time_to_alarm_s],
-            "false_alarms_per_hour": _finite_or_none(det.false_alarms_per_hour),
-            "false_alarms_upper95_per_hour": _finite_or_none(det.false_alarms_upper95_per_hour),
+            "time_to_alarm_s": [finite_or_none(v) for v in det.time_to_alarm_s],
+            "false_alarms_per_hour": finite_or_none(det.false_alarms_per_hour),
+            "false_alarms_upper95_per_hour": finite_or_none(det.false_alarms_upper95_per_hour),
             "healthy_hours": det.healthy_hours,
             "lowest_clean_threshold_pct": det.lowest_clean_threshold_pct,
             "roc": [
                 {
                     "threshold_pct": r["threshold_pct"],
                     "detection_rate": r["detection_rate_all"],
-                    "false_alarms_per_hour": _finite_or_none(r["false_alarms_per_hour"]),
-                    "false_alarm_time_fraction": _finite_or_none(r["false_alarm_time_fraction"]),
+                    "false_alarms_per_hour": finite_or_none(r["false_alarms_per_hour"]),
+                    "false_alarm_time_fraction": finite_or_none(r["false_alarm_time_fraction"]),
                 }
                 for r in det.roc
             ],

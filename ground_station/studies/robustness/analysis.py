@@ -6,7 +6,6 @@ Settling, overshoot, IAE, hunting and load recovery.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -14,10 +13,10 @@ from typing import Any
 import numpy as np
 
 from ground_station.errors import GcsError
+from ground_station.jsonable import finite_or_none, jsonable
 from ground_station.metrics import (
     ENCODER_RESOLUTION_M,
     detect_hunting,
-    json_ready,
     segment_metrics,
     settling_time,
     step_metrics,
@@ -92,11 +91,8 @@ class RunResult:
         for f in dataclasses.fields(self):
             if f.name not in skip:
                 d[f.name] = getattr(self, f.name)
-        return {k: json_ready(v) for k, v in d.items()}
+        return {k: jsonable(v) for k, v in d.items()}
 
-
-def _finite(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
 
 
 #: a sustained oscillation larger than this fraction of the reference amplitude
@@ -123,7 +119,7 @@ def _hunting_fields(t: np.ndarray, y: np.ndarray, r: np.ndarray, t_from: float,
         "unstable": big,
         "hunting_um": h.amplitude_m * 1e6 if h.hunting else 0.0,
         "hunting_pp_um": 2.0 * h.amplitude_m * 1e6 if h.hunting else 0.0,
-        "hunting_hz": _finite(h.frequency_hz) if h.hunting else None,
+        "hunting_hz": finite_or_none(h.frequency_hz) if h.hunting else None,
     }
 
 
@@ -182,14 +178,14 @@ def analyse_run(
                                   min_hold_frac=HOLD)
             res.update(
                 settled=seg.settled_fraction == 1.0,
-                settling_s=_finite(seg.settling_mean_s),
+                settling_s=finite_or_none(seg.settling_mean_s),
                 settled_fraction=seg.settled_fraction,
                 overshoot_pct=seg.overshoot_max_pct,
                 steady_error_m=seg.steady_error_max_m,
-                rise_s=_finite(seg.rise_mean_s),
+                rise_s=finite_or_none(seg.rise_mean_s),
                 iae=seg.iae,
-                u_rms=_finite(seg.u_rms),
-                saturation_s=_finite(seg.saturation_s),
+                u_rms=finite_or_none(seg.u_rms),
+                saturation_s=finite_or_none(seg.saturation_s),
             )
             # the last change of r at all (a step below min_step is still a change)
             changes = np.flatnonzero(np.diff(r) != 0.0)
@@ -212,7 +208,7 @@ def analyse_run(
             if case.kind == "load_step":
                 tol = max(BAND * abs(m.r_final - m.r_initial), resolution)
                 hold = HOLD * float(t[-1] - case.load_t0_s)
-                res["load_recovery_s"] = _finite(
+                res["load_recovery_s"] = finite_or_none(
                     settling_time(t[post], y[post] - r[post], 0.0, tol, min_hold_s=hold))
                 res.update(_hunting_fields(t, y, r, case.load_t0_s, resolution,
                                               case.amplitude_m))
@@ -225,13 +221,13 @@ def analyse_run(
 def _step_fields(m: Any) -> dict[str, Any]:
     return {
         "settled": m.settled,
-        "settling_s": _finite(m.settling_s),
+        "settling_s": finite_or_none(m.settling_s),
         "overshoot_pct": m.overshoot_pct,
         "steady_error_m": m.steady_error_m,
-        "rise_s": _finite(m.rise_s),
+        "rise_s": finite_or_none(m.rise_s),
         "iae": m.iae,
-        "u_rms": _finite(m.u_rms),
-        "saturation_s": _finite(m.saturation_s),
+        "u_rms": finite_or_none(m.u_rms),
+        "saturation_s": finite_or_none(m.saturation_s),
     }
 
 

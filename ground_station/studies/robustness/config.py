@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 from ground_station.controller_params import gain_params, prefilter_params
 from ground_station.errors import GcsError
-from shared import wire
+from shared import thesis, wire
 
 __all__ = [
     "BAND",
@@ -30,7 +30,7 @@ __all__ = [
 
 
 #: FOPID gains [Kp, Ki, Kd, lambda, mu] of thesis eq. 5.54 (IFT, chapter 5)
-THESIS_GAINS: tuple[float, float, float, float, float] = (175.6, 106.6, 169.4, 0.651, 0.168)
+THESIS_GAINS: tuple[float, float, float, float, float] = thesis.FOPID_BASE
 
 
 #: RUN_EXPERIMENT profile ids used here (shared.wire.PROFILES)

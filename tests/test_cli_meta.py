@@ -220,9 +220,11 @@ def test_run_when_the_firmware_dies_is_a_named_error_within_the_idle_timeout(fws
     fw = fwsim_factory(sysid=4, clock="realtime")
     with connect(connect=[fw.endpoint]) as lk:
         v = lk.vehicle(4, timeout=15)
-        proc = subprocess.Popen([*GCS, "run", "step", "--duration", "60", "--connect",
-                                 fw.endpoint], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True)
+        # --timeout: finding the firmware may take long on a loaded machine; the idle
+        # time-out this test is about is the command's own 10 s
+        proc = subprocess.Popen([*GCS, "run", "step", "--duration", "60", "--timeout", "60",
+                                 "--connect", fw.endpoint], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
         # the run is going (realtime: 60 s of it) once its progress acks pass 1 %
         for ack in v.messages(["COMMAND_ACK"], timeout=30):
             if ack.command == 31010 and ack.result == 5 and ack.progress >= 1:

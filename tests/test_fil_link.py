@@ -254,7 +254,8 @@ def test_cli_embedded_run_params_and_tlog(tmp_path) -> None:
     assert counted["COMMAND_LONG"] >= 1
     assert sent_by_gcs == counted["COMMAND_LONG"]  # ours (sysid 255) are the commands
     assert counted["COMMAND_ACK"] >= 2  # IN_PROGRESS ... ACCEPTED
-    assert counted["LOG_DATA"] >= 100
+    # the record came whole by a zenoh get on fwsim/1/records/1, which is no MAVLink frame
+    assert counted["LOG_DATA"] == 0
 
 
 def test_cli_errors_are_clear(tmp_path) -> None:

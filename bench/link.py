@@ -8,7 +8,10 @@ Prints ``bench: NAME = VALUE UNIT`` lines (``--json``: one JSON object instead):
   ``param_rtt_ms_p50_udp`` / ``param_rtt_ms_p99_udp`` the same over plain MAVLink UDP;
 * ``fwsim_lockstep_rt_factor``: simulated seconds per wall second of a 60 s lockstep
   experiment through a real fwsim, command to final ACK (scheduler, link servicing and
-  record storage included; compare ``loop_rt_factor`` of bench/loop.py, the engine alone);
+  record storage included), best of 3; ``loop_rt_factor`` the same experiment (the
+  firmware's own setup from its default parameters) run in this process by
+  ``Experiment.advance`` alone, as bench/loop.py does, best of 3, interleaved with the
+  fwsim runs; ``lockstep_loop_ratio`` = fwsim / in-process (target >= 0.9);
 * ``record_download_s``: a 10 s record (all 11 columns) fetched and CRC-checked the way
   ``Vehicle.fetch_record`` does by default (over zenoh: one get on ``fwsim/N/records/ID``),
   median of 5; ``record_download_log_s`` the same record over the MAVLink log protocol
@@ -71,6 +74,28 @@ def _rtts(v, n: int, op: str = "set") -> np.ndarray:
     return np.asarray(out)
 
 
+def bench_lockstep(v, seconds: float, repeats: int) -> dict:
+    """The same lockstep experiment through fwsim and in this process, interleaved."""
+    from firmware_sim.engine import Experiment, make_setup
+    from firmware_sim.node import run_args, setup_kwargs
+
+    p = (4, 0.005, seconds, 0.0, 0, 0, float("nan"))  # RUN_EXPERIMENT's seven params
+    setup = make_setup(**setup_kwargs(v.param_list(), run_args(p)))
+    Experiment(setup).advance(setup.n_ticks)  # compile / load the cache
+    fw, local = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        v.run_experiment(4, 0.005, seconds)
+        fw.append(time.perf_counter() - t0)
+        exp = Experiment(setup)
+        t0 = time.perf_counter()
+        exp.advance(setup.n_ticks)
+        local.append(time.perf_counter() - t0)
+    fw_rt, loop_rt = seconds / min(fw), seconds / min(local)
+    return {"fwsim_lockstep_rt_factor": (fw_rt, "x"), "loop_rt_factor": (loop_rt, "x"),
+            "lockstep_loop_ratio": (fw_rt / loop_rt, "")}
+
+
 def bench_params_and_download(n: int) -> dict:
     res = {}
     with tempfile.TemporaryDirectory() as d:
@@ -83,9 +108,7 @@ def bench_params_and_download(n: int) -> dict:
                 res["param_rtt_ms_p99"] = (float(np.percentile(r, 99)), "ms")
                 r = _rtts(v, n, "get")
                 res["param_read_rtt_ms_p50"] = (float(np.percentile(r, 50)), "ms")
-                t0 = time.perf_counter()
-                v.run_experiment(4, 0.005, 60.0)
-                res["fwsim_lockstep_rt_factor"] = (60.0 / (time.perf_counter() - t0), "x")
+                res.update(bench_lockstep(v, 60.0, 3))
                 rid = v.run_experiment(4, 0.005, 10.0)
                 times = {"auto": [], "log": []}
                 v.fetch_record(rid)  # warm-up: the record codec's imports

@@ -218,7 +218,7 @@ def _to_fx(v, scale):
     return np.int64(np.round(q))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _run(k_end, ref, leak, load, noise, p, n_sub, x,
          csec, cbr, cst, cbk, csec_f, cbr_f, cst_f, cbk_f,
          psec, pbr, pst, pbk, psec_f, pbr_f, pst_f, pbk_f,

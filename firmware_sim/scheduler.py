@@ -4,9 +4,12 @@ Two clocks (``--clock``):
 
 ``lockstep`` (default)
     Simulated time runs as fast as the CPU allows. While an experiment runs,
-    the loop advances it in chunks of :data:`LOCKSTEP_CHUNK` ticks (one
-    compiled call each) and services the link between chunks, so a command or
-    an abort is seen within a chunk (~1 ms of compute).
+    the loop advances it in chunks (one compiled call each) of about
+    :data:`LOCKSTEP_CHUNK_S` of compute, sized from the last chunk's speed
+    (:data:`LOCKSTEP_CHUNK` ticks to start with), and services the link between
+    chunks, so a command or an abort is seen within ~4 ms. The work between two
+    chunks (link, progress, telemetry) costs ~0.1-0.2 ms whatever the chunk's
+    length: 500-tick chunks (0.5 ms) spent a quarter of the run's wall time on it.
 ``realtime``
     Tick k is due at ``t0 + k ms`` on the monotonic wall clock. The loop sleeps
     until the next tick is due, then runs every tick that is due in one
@@ -29,10 +32,18 @@ import numpy as np
 
 from firmware_sim.node import Node
 
-__all__ = ["Scheduler", "LOCKSTEP_CHUNK", "JitterStats"]
+__all__ = ["Scheduler", "LOCKSTEP_CHUNK", "LOCKSTEP_CHUNK_S", "JitterStats"]
 
-#: ticks per compiled call in lockstep
+#: ticks of a run's first compiled call in lockstep (and the fewest of any call)
 LOCKSTEP_CHUNK = 500
+#: s: wall time a lockstep chunk aims at (the link waits at most about this long)
+LOCKSTEP_CHUNK_S = 0.004
+#: ticks of a lockstep chunk at most (a fast machine, a simple setup)
+_LOCKSTEP_CHUNK_MAX = 20_000
+#: s: during a lockstep run, broadcasts (telemetry, events) go out at most this often,
+#: several chunks' worth in one put; answers to requests go at once. A put costs
+#: 0.05-2 ms of the loop (more while the record's deflate thread runs), a chunk 4 ms
+LOCKSTEP_FLUSH_S = 0.02
 _IDLE_WAIT = 0.02  # s: longest sleep while idle (slow tasks stay on time)
 _DT = 1e-3
 
@@ -67,6 +78,9 @@ class Scheduler:
         self.jitter = JitterStats()
         self._rt_start: float | None = None
         self._rt_run = None
+        self._chunk_run = None  # the run the lockstep chunk size was measured on
+        self._chunk = LOCKSTEP_CHUNK
+        self._flushed = 0.0  # monotonic time of the last flush
 
     def stop(self) -> None:
         self._stop.set()
@@ -86,11 +100,26 @@ class Scheduler:
                 continue
             if run.abort_request is None:
                 if self.clock == "lockstep":
-                    run.experiment.advance(LOCKSTEP_CHUNK)
+                    self._lockstep_step(run)
                 else:
                     self._realtime_step(run)
             node.after_advance()
+            if (self.clock == "lockstep" and node.run is run and not node.reply_pending
+                    and time.monotonic() - self._flushed < LOCKSTEP_FLUSH_S):
+                continue  # telemetry of a lockstep run: with the next chunks'
             node.flush()
+            self._flushed = time.monotonic()
+
+    def _lockstep_step(self, run) -> None:
+        """One chunk of about LOCKSTEP_CHUNK_S, sized from the previous chunk's speed."""
+        if self._chunk_run is not run:
+            self._chunk_run, self._chunk = run, LOCKSTEP_CHUNK
+        t0 = time.perf_counter()
+        done = run.experiment.advance(self._chunk)
+        wall = time.perf_counter() - t0
+        if done >= self._chunk and wall > 0:  # a full chunk: its speed says the next size
+            want = int(self._chunk * LOCKSTEP_CHUNK_S / wall)
+            self._chunk = max(LOCKSTEP_CHUNK, min(_LOCKSTEP_CHUNK_MAX, want))
 
     def _realtime_step(self, run) -> None:
         exp = run.experiment

@@ -14,15 +14,22 @@ protocol; docs/records.md has the same table)::
     12+m   4     u32 LE  n_rows
     16+m   2     u16 LE  n_cols
     18+m   ...   n_cols x (u8 name_len, name ASCII)
-    ...    1     u8 codec: 0 raw, 1 byte-shuffle + zlib
+    ...    1     u8 codec: 0 raw, 1 byte-shuffle + zlib, 2 the same in blocks of rows
     ...    4     u32 LE  body_len
     ...    b     body: the columns, column after column, float64 LE
                  (codec 1: the n_rows*n_cols*8 bytes are byte-shuffled, i.e. all first
-                 bytes of the doubles, then all second bytes..., then zlib-deflated)
+                 bytes of the doubles, then all second bytes..., then zlib-deflated;
+                 codec 2: blocks, each u32 LE rows, u32 LE length, then codec 1's
+                 shuffle + zlib of those rows of every column, column after column;
+                 the blocks hold :data:`BLOCK_ROWS` rows each but the last)
     end-4  4     u32 LE  CRC-32 (zlib) of every byte before it
 
 Byte shuffling groups the slowly varying exponent bytes together, which is
-why slow simulation signals deflate well; the transform is lossless.
+why slow simulation signals deflate well; the transform is lossless. Blocks
+(codec 2, what :func:`encode_record` writes) let the firmware compress a record
+while the experiment still runs (:class:`RecordEncoder`, one :func:`encode_block`
+per finished block), so the bytes are ready right after its last tick; they
+are the same bytes :func:`encode_record` makes of the finished record.
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ import json
 import math
 import struct
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,6 +50,9 @@ __all__ = [
     "MAGIC",
     "Record",
     "RecordFormatError",
+    "BLOCK_ROWS",
+    "RecordEncoder",
+    "encode_block",
     "encode_record",
     "decode_record",
     "save_record",
@@ -54,6 +65,12 @@ RECORD_COLUMNS: tuple[str, ...] = (
 MAGIC = b"FWREC\x00\x01\x00"
 _CODEC_RAW = 0
 _CODEC_SHUFFLE_ZLIB = 1
+_CODEC_BLOCKS = 2
+#: rows per block of codec 2 (4096 rows of 11 columns: 360 kB before deflating)
+BLOCK_ROWS = 4096
+#: zlib level: 1 deflates a 60 s record in ~30 ms instead of ~50, for 5 % more bytes
+_LEVEL = 1
+_BLOCK_HEAD = struct.Struct("<II")
 
 
 class RecordFormatError(ValueError):
@@ -126,13 +143,67 @@ def _json_safe(value: Any) -> Any:
     return value
 
 
-def encode_record(rec: Record, *, compress: bool = True) -> bytes:
-    """Serialise a record to the checksummed byte format (module docstring)."""
-    meta = dict(rec.meta)
-    meta["id"] = rec.id
+def _shuffle(block: bytes) -> bytes:
+    """All first bytes of the doubles, then all second bytes, ... (lossless)."""
+    return np.frombuffer(block, dtype=np.uint8).reshape(-1, 8).T.tobytes()
+
+
+def _unshuffle(raw: bytes) -> bytes:
+    return np.frombuffer(raw, dtype=np.uint8).reshape(8, -1).T.tobytes()
+
+
+def encode_block(rows: np.ndarray | Sequence[np.ndarray]) -> bytes:
+    """One codec-2 block: ``rows`` (n_cols, n) float64, or its n_cols columns, encoded.
+
+    The block's header, then its doubles (column after column) shuffled and deflated.
+
+    Pure and thread-safe (numpy and zlib release the GIL on large buffers), so the
+    firmware runs it on a worker thread while the experiment goes on.
+    """
+    rows = np.asarray(rows, dtype="<f8")
+    if rows.ndim != 2:
+        raise RecordFormatError(f"a block is (n_cols, n_rows), got shape {rows.shape}")
+    body = zlib.compress(_shuffle(rows.tobytes()), _LEVEL)
+    return _BLOCK_HEAD.pack(rows.shape[1], len(body)) + body
+
+
+class RecordEncoder:
+    """A record's bytes (codec 2) built block by block as its rows come.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Column names, in order.
+
+    Feed :func:`encode_block` outputs in row order with :meth:`add`; :meth:`finish`
+    puts header, blocks and CRC together. A record encoded in one go
+    (:func:`encode_record`) gives the same bytes.
+    """
+
+    def __init__(self, names: Sequence[str]) -> None:
+        self.names = [str(n) for n in names]
+        for name in self.names:
+            if len(name.encode("ascii")) > 255:
+                raise RecordFormatError(f"column name too long (> 255): {name[:20]!r}...")
+        self.rows = 0
+        self._blocks: list[bytes] = []
+
+    def add(self, block: bytes) -> None:
+        """Append the next block (from :func:`encode_block`)."""
+        self.rows += _BLOCK_HEAD.unpack_from(block)[0]
+        self._blocks.append(block)
+
+    def finish(self, record_id: int, meta: dict[str, Any]) -> bytes:
+        """The record's bytes: ``meta`` (plus ``id``), every block added, the CRC."""
+        return _assemble(record_id, meta, self.names, self.rows, _CODEC_BLOCKS,
+                         b"".join(self._blocks))
+
+
+def _assemble(record_id: int, meta: dict[str, Any], names: Sequence[str], n: int, codec: int,
+              body: bytes) -> bytes:
+    meta = dict(meta)
+    meta["id"] = int(record_id)
     meta_b = json.dumps(_json_safe(meta), sort_keys=True, allow_nan=False).encode("utf-8")
-    names = list(rec.columns)
-    n = rec.n_samples
     out = bytearray(MAGIC)
     out += struct.pack("<I", len(meta_b)) + meta_b
     out += struct.pack("<IH", n, len(names))
@@ -141,19 +212,27 @@ def encode_record(rec: Record, *, compress: bool = True) -> bytes:
         if len(nb) > 255:
             raise RecordFormatError(f"column name too long ({len(nb)} > 255): {name[:20]!r}...")
         out += struct.pack("<B", len(nb)) + nb
-    if names:
-        block = np.stack([rec.columns[k].astype("<f8") for k in names]).tobytes()
-    else:
-        block = b""
-    if compress:
-        raw = np.frombuffer(block, dtype=np.uint8).reshape(-1, 8).T.tobytes()
-        # level 1: a 60 s record deflates in ~30 ms instead of ~50, for 5 % more bytes
-        body, codec = zlib.compress(raw, 1), _CODEC_SHUFFLE_ZLIB
-    else:
-        body, codec = block, _CODEC_RAW
     out += struct.pack("<BI", codec, len(body)) + body
     out += struct.pack("<I", zlib.crc32(out) & 0xFFFFFFFF)
     return bytes(out)
+
+
+def encode_record(rec: Record, *, compress: bool = True) -> bytes:
+    """Serialise a record to the checksummed byte format (module docstring).
+
+    ``compress``: codec 2 (blocks of shuffled, deflated rows); False: codec 0 (raw).
+    """
+    names = list(rec.columns)
+    if not compress:
+        block = (np.stack([rec.columns[k].astype("<f8") for k in names]).tobytes()
+                 if names else b"")
+        return _assemble(rec.id, rec.meta, names, rec.n_samples, _CODEC_RAW, block)
+    enc = RecordEncoder(names)
+    if names:
+        cols = np.stack([rec.columns[k] for k in names])
+        for k in range(0, rec.n_samples, BLOCK_ROWS):
+            enc.add(encode_block(cols[:, k : k + BLOCK_ROWS]))
+    return enc.finish(rec.id, rec.meta)
 
 
 class _Reader:
@@ -208,24 +287,52 @@ def decode_record(data: bytes) -> Record:
     if r.pos != len(r.data):
         raise RecordFormatError(f"{len(r.data) - r.pos} trailing bytes after the record body")
     nbytes = n * ncols * 8
-    if codec == _CODEC_SHUFFLE_ZLIB:
-        try:
-            raw = zlib.decompress(body)
-        except zlib.error as exc:
-            raise RecordFormatError(f"record body does not inflate: {exc}") from exc
-        if len(raw) != nbytes:
-            raise RecordFormatError(f"record body: expected {nbytes} bytes, got {len(raw)}")
-        block = np.frombuffer(raw, dtype=np.uint8).reshape(8, -1).T.tobytes()
+    if codec == _CODEC_BLOCKS:
+        arr = _decode_blocks(body, n, ncols)
+    elif codec == _CODEC_SHUFFLE_ZLIB:
+        raw = _inflate(body, nbytes, "record body")
+        arr = np.frombuffer(_unshuffle(raw), dtype="<f8").reshape(ncols, n)
     elif codec == _CODEC_RAW:
         if len(body) != nbytes:
             raise RecordFormatError(f"record body: expected {nbytes} bytes, got {len(body)}")
-        block = body
+        arr = np.frombuffer(body, dtype="<f8").reshape(ncols, n)
     else:
-        raise RecordFormatError(f"unknown record codec {codec}: expected 0 or 1")
-    arr = np.frombuffer(block, dtype="<f8").reshape(ncols, n) if ncols else np.zeros((0, n))
+        raise RecordFormatError(f"unknown record codec {codec}: expected 0, 1 or 2")
     cols = {name: arr[i].astype(np.float64) for i, name in enumerate(names)}
     rid = meta.pop("id", 0)
     return Record(id=rid, meta=meta, columns=cols)
+
+
+def _inflate(data: bytes, nbytes: int, what: str) -> bytes:
+    try:
+        raw = zlib.decompress(data)
+    except zlib.error as exc:
+        raise RecordFormatError(f"{what} does not inflate: {exc}") from exc
+    if len(raw) != nbytes:
+        raise RecordFormatError(f"{what}: expected {nbytes} bytes, got {len(raw)}")
+    return raw
+
+
+def _decode_blocks(body: bytes, n: int, ncols: int) -> np.ndarray:
+    """Codec 2's body as the (ncols, n) array."""
+    arr = np.empty((ncols, n), dtype=np.float64)
+    pos = row = 0
+    while pos < len(body):
+        if pos + _BLOCK_HEAD.size > len(body):
+            raise RecordFormatError(f"record block header truncated at body offset {pos}")
+        rows, length = _BLOCK_HEAD.unpack_from(body, pos)
+        pos += _BLOCK_HEAD.size
+        if row + rows > n or pos + length > len(body):
+            raise RecordFormatError(
+                f"record block at body offset {pos}: {rows} rows of {length} bytes "
+                f"overrun the record ({n} rows, {len(body)} body bytes)")
+        raw = _inflate(body[pos : pos + length], rows * ncols * 8, f"record block at row {row}")
+        arr[:, row : row + rows] = np.frombuffer(_unshuffle(raw), dtype="<f8").reshape(ncols, rows)
+        pos += length
+        row += rows
+    if row != n:
+        raise RecordFormatError(f"record blocks hold {row} rows, the header says {n}")
+    return arr
 
 
 def save_record(rec: Record, path: str | Path) -> Path:

@@ -101,14 +101,19 @@ def test_log_list_and_missing_record(link) -> None:
 
 def test_record_by_zenoh_get_equals_the_log_protocol_bytes(link) -> None:
     """The queryable fwsim/N/records/ID and the MAVLink log protocol serve the same bytes."""
+    from shared.records import BLOCK_ROWS, encode_record
+
     v = link.vehicle()
-    rid = v.run_experiment(3, 0.003, 2.0, seed=4)
+    rid = v.run_experiment(3, 0.003, 9.0, seed=4)  # two blocks deflated during the run + tail
     size = [e["size"] for e in v.log_entries() if e["id"] == rid][0]
     by_get = v.fetch_record_bytes(rid, via="zenoh")
     by_log = v.fetch_record_bytes(rid, via="log")
     assert len(by_get) == size and by_get == by_log
     rec = v.fetch_record(rid, via="zenoh")
-    assert rec == v.fetch_record(rid, via="log") and rec.id == rid and rec.n_samples == 2000
+    assert rec == v.fetch_record(rid, via="log") and rec.id == rid and rec.n_samples == 9000
+    assert rec.n_samples > 2 * BLOCK_ROWS
+    # what the firmware deflated block by block is the finished record encoded at once
+    assert by_get == encode_record(rec)
     for via in ("zenoh", "log"):
         with pytest.raises(GcsError, match="no record 999"):
             v.fetch_record(999, via=via)
@@ -183,6 +188,26 @@ def test_safety_abort_fails_with_reason_and_keeps_partial_record(link) -> None:
     assert rec.meta["aborted"] and "error envelope" in rec.meta["abort_reason"]
     assert 0 < rec.n_samples < 2000
     assert np.abs(rec.columns["e_r"][-1]) > 2e-4
+
+
+def test_an_aborted_long_run_keeps_every_block_deflated_during_it(link) -> None:
+    """ABORT_EXPERIMENT mid-run: the blocks deflated while it ran, then its last rows."""
+    from shared.records import BLOCK_ROWS, encode_record
+
+    v = link.vehicle()
+    asked = []
+
+    def on_progress(fraction: float) -> None:
+        if fraction >= 0.05 and not asked:  # from the progress callback: mid-run
+            asked.append(fraction)
+            v.abort()
+
+    with pytest.raises(CommandFailed, match="abort") as exc:
+        v.run_experiment(3, 0.003, 600.0, progress=on_progress)
+    rec = v.fetch_record(exc.value.record_id)
+    assert asked and rec.meta["aborted"]
+    assert 2 * BLOCK_ROWS < rec.n_samples < 600_000
+    assert v.fetch_record_bytes(rec.id) == encode_record(rec)
 
 
 def test_autopilot_version_and_sys_status(link) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import struct
 import zlib
 
@@ -12,11 +13,14 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from shared.records import (
+    BLOCK_ROWS,
     MAGIC,
     RECORD_COLUMNS,
     Record,
+    RecordEncoder,
     RecordFormatError,
     decode_record,
+    encode_block,
     encode_record,
     load_record,
     save_record,
@@ -116,3 +120,64 @@ def test_record_checks_its_columns() -> None:
         Record(1, {}, {"a": np.zeros(3), "b": np.zeros(4)})
     with pytest.raises(RecordFormatError, match="1-D"):
         Record(1, {}, {"a": np.zeros((3, 2))})
+
+
+def _by_hand(names: list[str], cols: list[np.ndarray], codec: int, meta: dict) -> bytes:
+    """A record built from docs/records.md's table with plain loops (an independent encoder)."""
+    def shuffled(doubles: list[float]) -> bytes:
+        raw = b"".join(struct.pack("<d", x) for x in doubles)
+        return bytes(raw[i * 8 + j] for j in range(8) for i in range(len(doubles)))
+
+    n = len(cols[0])
+    if codec == 1:
+        body = zlib.compress(shuffled([x for c in cols for x in c]))
+    else:  # codec 2: blocks of BLOCK_ROWS rows, each (rows, length, deflated shuffle)
+        body = b""
+        for k in range(0, n, BLOCK_ROWS):
+            part = zlib.compress(shuffled([x for c in cols for x in c[k : k + BLOCK_ROWS]]))
+            body += struct.pack("<II", min(BLOCK_ROWS, n - k), len(part)) + part
+    meta_b = json.dumps({**meta, "id": 3}, sort_keys=True).encode()
+    out = MAGIC + struct.pack("<I", len(meta_b)) + meta_b + struct.pack("<IH", n, len(names))
+    out += b"".join(struct.pack("<B", len(x)) + x.encode() for x in names)
+    out += struct.pack("<BI", codec, len(body)) + body
+    return out + struct.pack("<I", zlib.crc32(out))
+
+
+@pytest.mark.parametrize("codec", [1, 2])
+def test_documented_codecs_built_by_hand_decode(codec: int) -> None:
+    rng = np.random.default_rng(3)
+    n = BLOCK_ROWS + 700  # two blocks, the last one short
+    cols = [np.cumsum(rng.standard_normal(n)) * 1e-4, rng.standard_normal(n)]
+    rec = decode_record(_by_hand(["y", "u"], cols, codec, {"note": "hand"}))
+    assert rec.id == 3 and rec.meta == {"note": "hand"} and list(rec.columns) == ["y", "u"]
+    for got, want in zip(rec.columns.values(), cols, strict=True):
+        assert got.tobytes() == want.tobytes()
+
+
+@pytest.mark.parametrize("n", [0, 1, BLOCK_ROWS - 1, BLOCK_ROWS, 3 * BLOCK_ROWS + 5])
+def test_block_by_block_encoding_gives_the_same_bytes(n: int) -> None:
+    """What the firmware builds during a run equals the finished record encoded at once."""
+    rec = _record(n, seed=n)
+    cols = np.stack([rec.columns[c] for c in RECORD_COLUMNS])
+    enc = RecordEncoder(RECORD_COLUMNS)
+    for k in range(0, n, BLOCK_ROWS):
+        enc.add(encode_block(cols[:, k : k + BLOCK_ROWS]))
+    data = enc.finish(rec.id, rec.meta)
+    assert data == encode_record(rec)
+    assert decode_record(data) == rec
+
+
+def test_blocks_that_do_not_add_up_are_refused_with_a_reason() -> None:
+    """A body whose blocks disagree with the header fails even when its CRC is right."""
+    rec = _record(50)
+    cols = np.stack([rec.columns[c] for c in RECORD_COLUMNS])
+    enc = RecordEncoder(RECORD_COLUMNS)
+    enc.add(encode_block(cols[:, :20]))  # 20 of the 50 rows only
+    enc.rows = 50  # the header claims them all
+    with pytest.raises(RecordFormatError, match="blocks hold 20 rows, the header says 50"):
+        decode_record(enc.finish(1, {}))
+    enc = RecordEncoder(RECORD_COLUMNS)
+    enc.add(encode_block(cols))
+    enc.rows = 30  # a block longer than the record
+    with pytest.raises(RecordFormatError, match="overrun"):
+        decode_record(enc.finish(1, {}))

@@ -105,6 +105,8 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
         self.inbox: queue.SimpleQueue[tuple[bytes, Transport]] = queue.SimpleQueue()
         self.wakeup = threading.Event()
         self._out: dict[int, list[bytes]] = {}
+        #: something queued answers a request (sent ``to`` a transport), not a broadcast
+        self.reply_pending = False
         self.streams = _Streams()
         #: the slow tasks (wall clock): heartbeat and SYS_STATUS at the rates
         #: SET_MESSAGE_INTERVAL sets, the failsafe check at 10 Hz
@@ -162,11 +164,14 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
             # signing timestamps follow the wall clock (a restarted firmware stays fresh)
             self.mav.signing.timestamp = max(self.mav.signing.timestamp, signing_timestamp())
         frame = msg.pack(self.mav)
+        if to is not None:
+            self.reply_pending = True  # an answer to someone: the loop flushes it at once
         for via in [to] if to is not None else self.transports:
             self._out.setdefault(id(via), []).append(frame)
 
     def flush(self) -> None:
         """Send everything queued, one payload per transport."""
+        self.reply_pending = False
         if not self._out:
             return
         out, self._out = self._out, {}

@@ -7,10 +7,10 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from firmware_sim.node.record_stream import RecordStream
 from firmware_sim.node.run_setup import run_args, setup_from_params
 from shared import wire
 from shared.events import Kind
-from shared.records import Record, encode_record
 from shared.transport import Transport
 from shared.wire import mavlink
 
@@ -32,6 +32,8 @@ class ExperimentRun:
     last_progress_wall: float = 0.0
     monitor_seen: int = 0
     abort_request: str | None = None
+    #: the record, deflated block by block while the run goes on
+    stream: RecordStream | None = None
 
 
 @dataclass
@@ -100,7 +102,7 @@ class ExperimentControl:
             # after an IN_PROGRESS the refusal must carry the id the client locked onto
             self._deny(command, f"bad args: {exc}", via, target, param2=record_id if acked else 0)
             return
-        from firmware_sim.engine import Experiment
+        from firmware_sim.engine import COLUMNS, Experiment
 
         if self._log_cache and self._log_cache[0] == record_id:
             self._log_cache = None
@@ -108,7 +110,8 @@ class ExperimentControl:
         meta["clock"] = self.clock
         meta["sysid"] = self.sysid
         self._new_monitor()
-        self.run = ExperimentRun(record_id, Experiment(setup), meta, key, via, time.monotonic())
+        self.run = ExperimentRun(record_id, Experiment(setup), meta, key, via, time.monotonic(),
+                                 stream=RecordStream(COLUMNS))
         self._ack(command, mavlink.MAV_RESULT_IN_PROGRESS, via, 0, record_id, target)
         self.run.last_progress_pct = 0
         self.run.last_progress_wall = time.monotonic()
@@ -179,6 +182,7 @@ class ExperimentControl:
         for value in d4:
             self._monitor_events(self._monitor.feed(float(value)))
         run.monitor_seen += len(d4)
+        run.stream.feed(exp)  # finished blocks of the record deflate on the worker
         if not exp.done:
             pct = int(100 * exp.progress)
             wall = time.monotonic()
@@ -203,8 +207,7 @@ class ExperimentControl:
             abort_reason=reason,
             monitor={"ticks": [int(x) for x in ticks], "d4": [float(x) for x in d4]},
         )
-        rec = Record(run.record_id, meta, exp.columns())
-        data = encode_record(rec)
+        data = run.stream.finish(run.record_id, meta, exp)
         command, target = wire.CMD_RUN_EXPERIMENT, run.command_key[1]
         self.run = None
         try:

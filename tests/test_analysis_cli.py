@@ -178,13 +178,47 @@ def test_study_json_and_its_rendering(capsys, tmp_path):
     data = study_json(res)
     assert [r[0] for r in data["table_4_3"]["rows"]] == ["NL", "SL", "ML", "LL"]
     assert data["thesis"]["levels_lpm"] == [0.09, 0.22, 0.65, 1.19]
-    assert data["thesis"]["table_4_4"]["Dc"] is None  # not given, never invented
+    # the thesis's tables beside ours, read from its text (Tables 4.3, 4.4)
+    assert data["thesis"]["table_4_4"]["Dc"] == [0.54, 5.32, 19.18]
+    assert data["table_4_3"]["beside_thesis"]["Dc"]["thesis"] == [1.416, 1.409, 1.341, 1.145]
+    assert data["table_4_3"]["beside_thesis"]["Dc"]["ours"] == pytest.approx([2.0, 2.2, 2.6, 3.2])
+    # delta in the thesis's convention (H - F) / H: Dc grows by 60 % -> -60
+    assert data["table_4_4"]["delta"]["Dc"] == pytest.approx([0.0, -10.0, -30.0, -60.0])
+    assert data["levels"][0]["thesis"]["rms_d5"] == pytest.approx(0.262e5)
     _render_study(data)
     out = capsys.readouterr().out
     assert "Table 4.2" in out and "Table 4.4" in out and "most sensitive" in out
+    assert "1.416" in out and "+19.18" in out
     report = Path(_study_report({}, data, str(tmp_path)))
     text = report.read_text()
-    assert "not given" in text and "sensitivity.png" in text
+    assert "thesis" in text and "19.18" in text and "sensitivity.png" in text
+    assert "not given" not in text
+
+
+def test_thesis_tables_are_consistent_with_themselves():
+    from ground_station.studies.multiscale import THESIS_TABLE_4_3, THESIS_TABLE_4_4
+
+    for key, levels in THESIS_TABLE_4_3.items():
+        h = levels["NL"]["average"]
+        for name, row in levels.items():
+            if (key, name) != ("rms_d1", "ML"):  # printed 0.377 for runs averaging 0.277
+                assert row["average"] == pytest.approx(np.mean(row["runs"]), rel=6e-3), (key, name)
+        # Table 4.4 is eq. 4.33 of Table 4.3's averages, to their three-digit rounding
+        for n, printed in zip(("SL", "ML", "LL"), THESIS_TABLE_4_4[key], strict=True):
+            if (key, n) != ("rms_d1", "ML"):  # -0.97 % printed: neither 0.377 nor 0.277
+                assert 100 * (h - levels[n]["average"]) / h == pytest.approx(printed, abs=0.5)
+    assert THESIS_TABLE_4_3["lambda1"]["NL"]["average"] == pytest.approx(-0.139)
+
+
+def test_a_level_mean_needs_every_run():
+    cfg = StudyConfig(repeats=2)
+    runs = [_run(li, 1.0, seed) for li in range(4) for seed in (1, 2)]
+    runs[1].measures["Dc"] = float("nan")
+    runs[1].errors["Dc"] = "the slope does not settle"
+    levels = summarize(runs, cfg)
+    assert np.isnan(levels[0].measures["Dc"]) and levels[0].computed["Dc"] == 1
+    assert levels[0].left_out == {"Dc": "the slope does not settle"}
+    assert levels[1].measures["Dc"] == pytest.approx(2.0) and levels[1].computed["Dc"] == 2
 
 
 def test_calibration_inverts_a_power_law():

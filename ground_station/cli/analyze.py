@@ -211,30 +211,39 @@ def _render_single(data: dict[str, Any]) -> None:
 def _render_study(data: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
+    from rich.text import Text
 
     con = Console()
     t = Table(title="Table 4.2: delay embedding per leakage level")
     for h in data["table_4_2"]["header"]:
         t.add_column(h)
     for row in data["table_4_2"]["rows"]:
-        t.add_row(row[0], *[f"{v:.4g}" for v in row[1:]])
+        t.add_row(row[0], *[_fmt(v) for v in row[1:]])
     con.print(t)
-    t = Table(title="Table 4.3: measures of P1 per leakage level (thesis values: not given)")
-    for h in data["table_4_3"]["header"]:
-        t.add_column(h)
-    t.add_column("thesis L/min")
-    for row, lv in zip(data["table_4_3"]["rows"], data["levels"], strict=True):
-        t.add_row(*[c if isinstance(c, str) else f"{c:.4g}" for c in row],
-                  f"{lv['thesis_lpm']:.2f}")
-    con.print(t)
-    pct = data["table_4_4"]["percent_change"]
-    t = Table(title="Table 4.4: percent change vs NL (thesis values: not given)")
+    names = data["table_4_4"]["levels"]
+    t = Table(title="Table 4.3: measures of P1, simulation / thesis (level means)")
     t.add_column("measure")
-    for name in data["table_4_4"]["levels"][1:]:
+    for name in names:
         t.add_column(name)
-    for key, vals in pct.items():
-        t.add_row(key, *["-" if v is None else f"{v:+.2f}" for v in vals[1:]])
+    t.add_row("leak L/min", *[f"{lv['leak_lpm']:.3f} / {lv['thesis_lpm']:.2f}"
+                              for lv in data["levels"]])
+    for key, pair in data["table_4_3"]["beside_thesis"].items():
+        t.add_row(key, *[f"{_fmt(a)} / {_fmt(b)}" for a, b in
+                         zip(pair["ours"], pair["thesis"], strict=True)])
     con.print(t)
+    t = Table(title="Table 4.4: delta = (H - F) / H %, simulation / thesis")
+    t.add_column("measure")
+    for name in names[1:]:
+        t.add_column(name)
+    for key, ours in data["table_4_4"]["delta"].items():
+        theirs = data["table_4_4"]["delta_thesis"].get(key, [None] * len(names))
+        t.add_row(key, *[f"{_fmt(a, '+.2f')} / {_fmt(b, '+.2f')}" for a, b in
+                         zip(ours[1:], theirs[1:], strict=True)])
+    con.print(t)
+    for lv in data["levels"]:
+        for key, why in lv.get("left_out", {}).items():
+            con.print(Text(f"{lv['name']} {key} left out in {lv['runs'] - lv['computed'][key]} "
+                           f"of {lv['runs']} runs: {why}", style="yellow"))
     ms = data["most_sensitive"]
     if ms["measure"] is not None:
         trend = "monotone" if ms["monotone"] else "not monotone"
@@ -282,8 +291,9 @@ def _study_report(res: Any, data: dict[str, Any], out: str) -> str:
     rep.text(f"Profile {data['profile']}, amplitude {data['amplitude_m']} m, "
              f"{data['duration_s']} s, {data['repeats']} run(s) per level. Leakage set by "
              f"the K_i override, calibrated on two runs (flow ~ K_i^{cal['exponent']:.3f}). "
-             "The thesis's values of Tables 4.3 and 4.4 are not available here; its "
-             "leakage levels are beside the measured ones.")
+             "The thesis's Tables 4.3 and 4.4 (its rig, three experiments per level) are "
+             "beside the simulation's figures. " + " ".join(
+                 f"{n}." for n in data["thesis"]["notes"]))
     rep.section("Fundamental tests (share of runs passing)")
     fkeys = ["stationary", "nyquist_ok", "broadband", "f_h_hz", "fractal", "hurst",
              "box_dimension", "tsonis_n_min", "tsonis_sufficient"]
@@ -292,15 +302,23 @@ def _study_report(res: Any, data: dict[str, Any], out: str) -> str:
                for lv in data["levels"]])
     rep.section("Table 4.2 (delay embedding)")
     rep.table(data["table_4_2"]["header"], data["table_4_2"]["rows"])
-    rep.section("Table 4.3")
-    rep.table([*data["table_4_3"]["header"], "thesis L/min"],
-              [[*row, lv["thesis_lpm"]]
-               for row, lv in zip(data["table_4_3"]["rows"], data["levels"], strict=True)])
-    rep.section("Table 4.4 (percent change vs NL)")
+    rep.section("Table 4.3 (level means: simulation, thesis)")
     names = data["table_4_4"]["levels"]
+    rep.table(["measure", *[f"{n} sim" for n in names], *[f"{n} thesis" for n in names]],
+              [["leak L/min", *[lv["leak_lpm"] for lv in data["levels"]],
+                *[lv["thesis_lpm"] for lv in data["levels"]]]]
+              + [[k, *p["ours"], *p["thesis"]]
+                 for k, p in data["table_4_3"]["beside_thesis"].items()])
+    left = [[lv["name"], k, f"{lv['runs'] - lv['computed'][k]} of {lv['runs']}", why]
+            for lv in data["levels"] for k, why in lv.get("left_out", {}).items()]
+    if left:
+        rep.text("Measures left out (a level mean is given only when every run has it):")
+        rep.table(["level", "measure", "runs left out", "why (first run)"], left)
+    rep.section("Table 4.4 (delta = (H - F) / H %, thesis eq. 4.33)")
+    delta, theirs = data["table_4_4"]["delta"], data["table_4_4"]["delta_thesis"]
+    rep.table(["measure", *[f"{n} sim" for n in names[1:]], *[f"{n} thesis" for n in names[1:]]],
+              [[k, *v[1:], *theirs.get(k, [None] * len(names))[1:]] for k, v in delta.items()])
     pct = data["table_4_4"]["percent_change"]
-    rep.table(["measure", *names[1:], "thesis"],
-              [[k, *v[1:], "not given"] for k, v in pct.items()])
     ms = data["most_sensitive"]
     rep.text(f"Most sensitive in this simulation: {ms['measure']} "
              f"({ms['change_pct']:+.2f} % at {names[-1]}"

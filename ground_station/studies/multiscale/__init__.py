@@ -12,9 +12,12 @@ levels. Each level is run ``repeats`` times with
 seeds ``seed0, seed0+1, ...``; each record's chamber-1 pressure P1 goes through
 :func:`~ground_station.analysis.pipeline.analyze_series`.
 
-Table 4.3 lists the measures per level (mean over runs) with the measured
-leakage (mean ``|Q_leak|`` of the runs); Table 4.4 the percent change of each
-against NL, ``100 (v - v_NL) / v_NL`` (:func:`ground_station.wavelets.percent_change`).
+Table 4.3 lists the measures per level (mean over runs, given only when every
+run has the measure) with the measured leakage (mean ``|Q_leak|`` of the runs);
+Table 4.4 the percent change of each against NL, ``100 (v - v_NL) / v_NL``
+(:func:`ground_station.wavelets.percent_change`), and beside the thesis's
+``delta = (H - F) / H`` the same in its convention. The thesis's own tables
+are in :mod:`.thesis`.
 The most sensitive measure is the one with the largest change at LL among
 those whose change grows monotonically with the leakage (all measures if none does).
 
@@ -26,4 +29,4 @@ are pure; :func:`run_study` is the thin runner over one
 from shared.lazy_exports import reexport
 
 # the submodules' names, imported on first use (numpy, rich... only when needed)
-__getattr__, __dir__ = reexport(__name__, ("analysis", "config", "report", "runner"))
+__getattr__, __dir__ = reexport(__name__, ("analysis", "config", "report", "runner", "thesis"))

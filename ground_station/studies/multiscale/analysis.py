@@ -46,11 +46,19 @@ class RunResult:
     fundamental: dict[str, Any] = field(default_factory=dict)
     #: Theiler window used by D2, K2 and lambda1 (samples; NaN if not computed)
     theiler: float = float("nan")
+    #: why a measure was left out of this run (``AnalysisResult.errors``)
+    errors: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass
 class LevelSummary:
-    """Means over one level's runs."""
+    """Means over one level's runs.
+
+    A measure's mean is given only when every run of the level has it (NaN
+    otherwise: a mean over the runs where it happened to converge would compare
+    different things); ``computed`` counts the runs that have it and
+    ``left_out`` keeps the first reason one was left out.
+    """
 
     name: str
     target_lpm: float
@@ -63,6 +71,8 @@ class LevelSummary:
     seconds: dict[str, float]
     fundamental: dict[str, float | None] = field(default_factory=dict)
     theiler: float = float("nan")
+    computed: dict[str, int] = field(default_factory=dict)
+    left_out: dict[str, str] = field(default_factory=dict)
 
 
 def fundamental_summary(runs: Sequence[RunResult]) -> dict[str, float | None]:
@@ -143,7 +153,7 @@ def summarize(runs: Sequence[RunResult], cfg: StudyConfig) -> list[LevelSummary]
                 leak_lpm=float(np.mean([r.leak_lpm for r in mine])),
                 ki=float(mine[0].ki),
                 runs=len(mine),
-                measures={k: float(np.mean([r.measures[k] for r in mine])) for k in MEASURES},
+                measures={k: _all_or_nan([r.measures[k] for r in mine]) for k in MEASURES},
                 rms_d=[float(v) for v in np.mean([r.rms_d for r in mine], axis=0)],
                 rms_a=[float(v) for v in np.mean([r.rms_a for r in mine], axis=0)],
                 seconds={
@@ -151,9 +161,19 @@ def summarize(runs: Sequence[RunResult], cfg: StudyConfig) -> list[LevelSummary]
                 },
                 fundamental=fundamental_summary(mine),
                 theiler=float(np.mean([r.theiler for r in mine])),
+                computed={k: int(sum(np.isfinite(r.measures[k]) for r in mine))
+                          for k in MEASURES},
+                left_out={k: next(r.errors[k] for r in mine if k in r.errors)
+                          for k in MEASURES if any(k in r.errors for r in mine)},
             )
         )
     return out
+
+
+def _all_or_nan(values: Sequence[float]) -> float:
+    """Mean of ``values`` when all are finite, else NaN."""
+    v = np.asarray(values, dtype=float)
+    return float(np.mean(v)) if np.all(np.isfinite(v)) else float("nan")
 
 
 def _series(levels: Sequence[LevelSummary]) -> dict[str, np.ndarray]:

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from ground_station.analysis._common import AnalysisError
-from ground_station.analysis.pipeline import MEASURES, AnalysisOptions
+from ground_station.analysis.pipeline import AnalysisOptions
 
-__all__ = ["LEVEL_NAMES", "StudyConfig", "THESIS_LEVELS_LPM", "THESIS_TABLE_VALUES"]
+__all__ = ["LEVEL_NAMES", "StudyConfig", "THESIS_LEVELS_LPM"]
 
 
 LEVEL_NAMES = ("NL", "SL", "ML", "LL")
@@ -18,10 +17,6 @@ LEVEL_NAMES = ("NL", "SL", "ML", "LL")
 
 #: leakage of the rig's four levels (thesis ch. 4), L/min
 THESIS_LEVELS_LPM = (0.09, 0.22, 0.65, 1.19)
-
-
-#: thesis values of Tables 4.3 / 4.4 are not available to this project: None marks "not given"
-THESIS_TABLE_VALUES: dict[str, Any] = {name: None for name in MEASURES}
 
 
 @dataclass(frozen=True)

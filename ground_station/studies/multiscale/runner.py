@@ -91,7 +91,7 @@ def run_study(vehicle: Any, cfg: StudyConfig, progress: Progress | None = None) 
                                   dict(res.seconds), int(rid),
                                   res.to_json()["fundamental"],
                                   float(res.theiler) if res.theiler is not None
-                                  else float("nan")))
+                                  else float("nan"), dict(res.errors)))
             done += 1
             say(text, done / total)
     levels = summarize(runs, cfg)

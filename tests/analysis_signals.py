@@ -1,5 +1,11 @@
 """Seeded test signals with known answers for the chapter-4 analysis (deterministic, no files).
 
+Run as a script (``.venv/bin/python tests/analysis_signals.py``) it writes each
+signal to a CSV, analyses it with ``gcs analyze FILE --column x --fs F --json``
+(the real entry point, every choice automatic) and with nolds 0.5.2 on the same
+data, and prints the table of the issue (signal, choices, results, literature,
+nolds).
+
 Every generator is deterministic: maps iterate from fixed starts, noise comes from
 ``numpy.random.default_rng(seed)``, and the Lorenz system is integrated by
 ``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-10, atol 1e-10) on a fixed time grid.
@@ -16,6 +22,15 @@ Literature values used by the tests (``LITERATURE``):
 """
 
 from __future__ import annotations
+
+import contextlib
+import io
+import json
+import sys
+import tempfile
+import warnings
+from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -82,3 +97,105 @@ def white(n: int, seed: int = 0) -> np.ndarray:
 def brownian(n: int, seed: int = 0) -> np.ndarray:
     """Brownian motion: the running sum of Gaussian white noise."""
     return np.cumsum(np.random.default_rng(seed).standard_normal(n))
+
+
+#: name -> (generator, fs in Hz): the signals of the known-answer tests. Lengths keep
+#: each CLI run to seconds: maps 3000 points, Lorenz 5000 samples at dt 0.01 (65 mean
+#: orbits) and 40000 at dt 0.001 (40 time units, 52 orbits), the sine 6000 samples
+#: (30 periods), the noises 4096.
+SIGNALS: dict[str, tuple[Callable[[], np.ndarray], float]] = {
+    "henon": (lambda: henon(3000), 1.0),
+    "logistic": (lambda: logistic(3000), 1.0),
+    "lorenz_dt0.01": (lambda: lorenz_x(5000, 0.01), 100.0),
+    "lorenz_dt0.001": (lambda: lorenz_x(40000, 0.001), 1000.0),
+    "sine": (lambda: noisy_sine(6000, 200.0, noise=0.01, seed=1), 1.0),
+    "white": (lambda: white(4096, seed=2), 1.0),
+    "brownian": (lambda: brownian(4096, seed=3), 1.0),
+}
+
+
+def run_cli(name: str, folder: Path) -> tuple[np.ndarray, dict]:
+    """Write signal ``name`` to ``folder/name.csv`` and return it with ``gcs analyze``'s JSON."""
+    from ground_station.cli import main
+
+    make, fs = SIGNALS[name]
+    x = make()
+    path = folder / f"{name}.csv"
+    np.savetxt(path, x[:, None], delimiter=",", header="x", comments="", fmt="%.17g")
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        rc = main(["analyze", str(path), "--column", "x", "--fs", repr(fs), "--json",
+                   "--out", str(folder / name)])
+    if rc != 0:
+        raise RuntimeError(f"gcs analyze {path} exited {rc}")
+    return x, json.loads(out.getvalue())
+
+
+def _quiet(fn: Callable, *args: object, **kwargs: object) -> float:
+    # nolds warns that RANSAC needs scikit-learn and falls back to a least-squares fit
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return float(fn(*args, **kwargs))
+
+
+def nolds_corr_dim(x: np.ndarray, j: dict) -> float:
+    """nolds' correlation dimension at the tool's m over the tool's fit radii (lag 1 only)."""
+    import nolds
+
+    lo, hi = j["choices"]["Dc"]["fit_radii"]
+    rvals = np.logspace(np.log10(lo), np.log10(hi), 10)
+    return _quiet(nolds.corr_dim, x, j["embedding_dim"], rvals=rvals, fit="poly")
+
+
+def nolds_lyap_r(x: np.ndarray, j: dict) -> float:
+    """nolds' Rosenstein exponent (1/s) with the tool's lag, m, Theiler window, fit steps.
+
+    nolds keeps an N x N distance matrix: at most the first 3000 samples are used.
+    """
+    import nolds
+
+    a, b = j["choices"]["lambda1"]["fit_steps"]
+    per_step = _quiet(nolds.lyap_r, x[:3000], emb_dim=j["embedding_dim"], lag=j["lag"],
+                      min_tsep=j["theiler"], trajectory_len=b + 1, fit_offset=a, fit="poly")
+    return per_step * j["fs"]
+
+
+def nolds_dsigma_from_dfa(x: np.ndarray) -> float:
+    """``3 - alpha`` of nolds' DFA: D_sigma of fractional Brownian motion (alpha = H + 1)."""
+    import nolds
+
+    return 3.0 - _quiet(nolds.dfa, x, fit_exp="poly")
+
+
+def _g(v: float | None, spec: str = ".3g") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def table(folder: Path) -> list[str]:
+    """The issue's table, one Markdown row per signal."""
+    rows = ["| signal | lag / m chosen | D2 | lambda1 | K2 | D_sigma | literature | "
+            "nolds (same data) |", "|---|---|---|---|---|---|---|---|"]
+    for name in SIGNALS:
+        x, j = run_cli(name, folder)
+        c = j["choices"]
+        lit_key = name.split("_")[0]
+        lit = ", ".join(f"{k} {v:.3g}" for k, v in LITERATURE.get(lit_key, {}).items())
+        ref = []
+        if j["Dc"] is not None and j["lag"] == 1:
+            ref.append(f"corr_dim {nolds_corr_dim(x, j):.3g}")
+        if j["lambda1"] is not None and name != "lorenz_dt0.001":
+            ref.append(f"lyap_r {nolds_lyap_r(x, j):.3g}")
+        if name == "brownian":
+            ref.append(f"3 - dfa {nolds_dsigma_from_dfa(x):.3g}")
+        stoch = " (stochastic)" if c["determinism"]["stochastic"] else ""
+        rows.append(
+            f"| {name} | {j['lag']} ({c['lag']['method']}) / {_g(j['embedding_dim'])}{stoch} | "
+            f"{_g(j['Dc'])} | {_g(j['lambda1'])} | {_g(j['K2_mean'])} | {_g(j['Dsigma'])} | "
+            f"{lit or '-'} | {', '.join(ref) or '-'} |")
+    return rows
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    with tempfile.TemporaryDirectory() as tmp:
+        print("\n".join(table(Path(tmp))))

@@ -8,10 +8,10 @@ run per signal serves all its checks. Tolerances (the issue's): D2 within
 within 20 % of the quarter period; white noise and Brownian motion must come
 out stochastic with D2, lambda1 and K2 left out and the reason said.
 
-Lengths are chosen so each CLI run takes seconds: the maps 3000 points,
-Lorenz 5000 samples at dt 0.01 (65 mean orbits) and 30000 at dt 0.001 (the
-same 30 time units, about 40 orbits: long enough for Tsonis in orbits), the
-sine 6000 samples (30 periods), the noises 4096.
+Lengths (``analysis_signals.SIGNALS``) are chosen so each CLI run takes
+seconds: the maps 3000 points, Lorenz 5000 samples at dt 0.01 (65 mean orbits)
+and 40000 at dt 0.001 (40 time units, 52 orbits: long enough for Tsonis in
+orbits), the sine 6000 samples (30 periods), the noises 4096.
 
 nolds 0.5.2 (an independent implementation; the test extra) is run on the
 same data where it has the measure: ``corr_dim`` (lag 1 only, so the maps),
@@ -21,28 +21,11 @@ window and fit ranges, so the two estimators are compared, not the choices.
 
 from __future__ import annotations
 
-import contextlib
-import io
-import json
-import warnings
 from pathlib import Path
 
 import analysis_signals as sig
 import numpy as np
 import pytest
-
-from ground_station.cli import main
-
-#: name -> (generator, fs in Hz)
-SIGNALS = {
-    "henon": (lambda: sig.henon(3000), 1.0),
-    "logistic": (lambda: sig.logistic(3000), 1.0),
-    "lorenz_dt0.01": (lambda: sig.lorenz_x(5000, 0.01), 100.0),
-    "lorenz_dt0.001": (lambda: sig.lorenz_x(30000, 0.001), 1000.0),
-    "sine": (lambda: sig.noisy_sine(6000, 200.0, noise=0.01, seed=1), 1.0),
-    "white": (lambda: sig.white(4096, seed=2), 1.0),
-    "brownian": (lambda: sig.brownian(4096, seed=3), 1.0),
-}
 
 D2_TOL, LAMBDA_TOL, DSIGMA_TOL, LAG_TOL = 0.10, 0.20, 0.05, 0.20
 
@@ -57,16 +40,7 @@ def folder(tmp_path_factory) -> Path:
 def analysed(name: str, folder: Path) -> tuple[np.ndarray, dict]:
     """The signal and the CLI's JSON for it (one run per signal per session)."""
     if name not in _RUNS:
-        make, fs = SIGNALS[name]
-        x = make()
-        path = folder / f"{name}.csv"
-        np.savetxt(path, x[:, None], delimiter=",", header="x", comments="", fmt="%.17g")
-        out = io.StringIO()
-        with contextlib.redirect_stdout(out):
-            rc = main(["analyze", str(path), "--column", "x", "--fs", repr(fs), "--json",
-                       "--out", str(folder / name)])
-        assert rc == 0
-        _RUNS[name] = (x, json.loads(out.getvalue()))
+        _RUNS[name] = sig.run_cli(name, folder)
     return _RUNS[name]
 
 
@@ -156,44 +130,18 @@ def test_json_says_every_choice_and_why(folder):
 # --- nolds on the same data ---------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def nolds():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        import nolds as module
-    return module
-
-
-def _quiet(fn, *args, **kwargs):
-    # nolds warns that RANSAC needs scikit-learn and falls back to a least-squares fit
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return fn(*args, **kwargs)
-
-
 @pytest.mark.parametrize("name", ["henon", "logistic"])
-def test_nolds_corr_dim_agrees_on_the_maps(name, folder, nolds):
+def test_nolds_corr_dim_agrees_on_the_maps(name, folder):
     x, j = analysed(name, folder)
-    lo, hi = j["choices"]["Dc"]["fit_radii"]
-    rvals = np.logspace(np.log10(lo), np.log10(hi), 10)
-    ref = _quiet(nolds.corr_dim, x, j["embedding_dim"], rvals=rvals, fit="poly")
-    assert j["Dc"] == pytest.approx(ref, rel=D2_TOL)
+    assert j["Dc"] == pytest.approx(sig.nolds_corr_dim(x, j), rel=D2_TOL)
 
 
 @pytest.mark.parametrize("name", ["henon", "logistic", "lorenz_dt0.01"])
-def test_nolds_lyap_r_agrees(name, folder, nolds):
+def test_nolds_lyap_r_agrees(name, folder):
     x, j = analysed(name, folder)
-    c = j["choices"]["lambda1"]
-    a, b = c["fit_steps"]
-    if name.startswith("lorenz"):
-        x = x[:3000]  # nolds keeps an N x N distance matrix
-    ref = _quiet(nolds.lyap_r, x, emb_dim=j["embedding_dim"], lag=j["lag"],
-                 min_tsep=j["theiler"], trajectory_len=b + 1, fit_offset=a, fit="poly")
-    assert j["lambda1"] == pytest.approx(ref * j["fs"], rel=LAMBDA_TOL)
+    assert j["lambda1"] == pytest.approx(sig.nolds_lyap_r(x, j), rel=LAMBDA_TOL)
 
 
-def test_nolds_dfa_agrees_with_dsigma_on_brownian_motion(folder, nolds):
+def test_nolds_dfa_agrees_with_dsigma_on_brownian_motion(folder):
     x, j = analysed("brownian", folder)
-    alpha = _quiet(nolds.dfa, x, fit_exp="poly")
-    # DFA of fractional Brownian motion: alpha = H + 1; D_sigma = 2 - H
-    assert j["Dsigma"] == pytest.approx(3.0 - alpha, rel=DSIGMA_TOL)
+    assert j["Dsigma"] == pytest.approx(sig.nolds_dsigma_from_dfa(x), rel=DSIGMA_TOL)

@@ -101,14 +101,22 @@ class AnalysisOptions:
                    lyap_steps=2000)
 
 
+#: the steps in order (progress is reported as the share of them done)
+STEPS = ("stationarity", "sampling", "fractality", "tsonis", "lag", "embedding_dim",
+         "determinism", "Dc", "Dsigma", "lambda1", "K2_mean", "wavelet")
+
+
 class _Steps:
     """Runs named steps, timing each and keeping an AnalysisError as the step's reason."""
 
-    def __init__(self) -> None:
+    def __init__(self, progress: Callable[[str, float], None] | None = None) -> None:
         self.seconds: dict[str, float] = {}
         self.errors: dict[str, str] = {}
+        self.progress = progress
 
     def run(self, key: str, fn: Callable[[], T], why_not: str | None = None) -> T | None:
+        if self.progress is not None:
+            self.progress(key, STEPS.index(key) / len(STEPS))
         if why_not is not None:
             self.errors[key] = why_not
             self.seconds[key] = 0.0  # the contract gives every measure's seconds
@@ -138,7 +146,10 @@ def theiler_window(n: int, least: int, period: float) -> int:
 
 
 def analyze_series(
-    x: np.ndarray, fs: float = 1000.0, options: AnalysisOptions | None = None
+    x: np.ndarray,
+    fs: float = 1000.0,
+    options: AnalysisOptions | None = None,
+    progress: Callable[[str, float], None] | None = None,
 ) -> AnalysisResult:
     """Run the whole chapter-4 analysis on one series (e.g. chamber pressure P1).
 
@@ -150,6 +161,8 @@ def analyze_series(
         Sampling rate in Hz (the firmware records at 1000).
     options : AnalysisOptions, optional
         Defaults follow the thesis; :meth:`AnalysisOptions.quick` for CI.
+    progress : callable, optional
+        Called with (step name, fraction of the steps done) before each step.
 
     Returns
     -------
@@ -166,7 +179,7 @@ def analyze_series(
     check_rate(fs)
     if np.ptp(x) == 0:
         raise AnalysisError("the series is constant: there is nothing to analyse")
-    st = _Steps()
+    st = _Steps(progress)
     flags: dict[str, str] = {}
     stationarity = st.run("stationarity", lambda: sliding_stationarity(x, opt.window, opt.step))
     sampling = st.run("sampling", lambda: sampling_test(x, fs))

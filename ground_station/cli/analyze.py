@@ -386,7 +386,10 @@ def run(args: argparse.Namespace) -> int:
     else:
         where = src
         x, fs = load_series(src, args.column, args.fs)
-    res = analyze_series(x, fs, options)
+    with common.progress(args) as bar:
+        task = bar.add_task("analyze", total=1.0)
+        res = analyze_series(x, fs, options, lambda step, frac: bar.update(
+            task, completed=frac, description=f"analyze: {step}"))
     data = res.to_json()
     data.update(source=where, column=args.column)
     data["report"] = _single_report(res, f"Multiscale analysis of {where} {args.column}", args.out)

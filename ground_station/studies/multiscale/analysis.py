@@ -197,11 +197,19 @@ def percent_table(levels: Sequence[LevelSummary]) -> dict[str, list[float | None
     return out
 
 
+#: the embedding choices change with the signal too, but they are not measures of it
+CHOICES = ("lag", "embedding_dim")
+
+
 def most_sensitive(table: dict[str, list[float | None]]) -> dict[str, Any]:
-    """The figure with the largest |change| at the largest leakage, monotone ones first."""
+    """The measure with the largest |change| at the largest leakage, monotone ones first.
+
+    The lag and the embedding dimension (:data:`CHOICES`) are not ranked: they are
+    how the measures were taken, not measures the thesis compares.
+    """
     scored = []
     for key, pct in table.items():
-        if any(p is None or not np.isfinite(p) for p in pct):
+        if key in CHOICES or any(p is None or not np.isfinite(p) for p in pct):
             continue
         d = np.diff(np.asarray(pct, dtype=float))
         monotone = bool(np.all(d > 0) or np.all(d < 0))

@@ -108,18 +108,6 @@ class LogLogFit:
     xlabel: str = "x"
     ylabel: str = "y"
 
-    def to_dict(self) -> dict:
-        """JSON-ready form (lists of floats)."""
-        return {
-            "x": [float(v) for v in self.x],
-            "y": [float(v) for v in self.y],
-            "lo": self.lo,
-            "hi": self.hi,
-            "slope": self.slope,
-            "intercept": self.intercept,
-            "r2": self.r2,
-        }
-
 
 def _line(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
     """Least-squares line through (x, y): slope, intercept, R^2."""

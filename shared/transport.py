@@ -268,6 +268,25 @@ class GcsZenoh(Transport):
                     pub = self._pubs[target] = _publisher(self.session, wire.key_in(target))
             pub.put(data)
 
+    def discover(self, timeout: float = 2.0) -> tuple[set[int], frozenset[str]]:
+        """Every firmware whose liveliness token the zenoh network holds now.
+
+        One liveliness query on ``fwsim/*/alive``: the answer lists the tokens of every
+        process this session is connected to, heard or not. Returns those sysids and
+        the ids of the connected peers (while peers are still joining after a connect,
+        the caller asks again until both settle).
+        """
+        found = set()
+        for reply in self.session.liveliness().get(wire.KEY_ALL_ALIVE, timeout=timeout):
+            if reply.ok is not None:
+                sysid = wire.sysid_from_key(str(reply.ok.key_expr))
+                if sysid is not None:
+                    found.add(sysid)
+        info = self.session.info
+        peers = frozenset(str(z) for z in (*info.peers_zid(), *info.routers_zid()))
+        self.alive |= found
+        return found, peers
+
     def get_record(self, sysid: int, record_id: int, timeout: float = 10.0) -> bytes | None:
         """Record ``record_id``'s bytes from firmware ``sysid`` by one zenoh get.
 

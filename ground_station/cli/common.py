@@ -6,7 +6,9 @@
   on its own parser (defaults ``SUPPRESS``, so a value given before the
   sub-command is not overwritten), the options work on either side of it.
 * :func:`open_link` is the context manager every command uses: it starts a
-  private fwsim for ``--embedded`` and yields a :class:`ground_station.link.Link`.
+  private fwsim for ``--embedded`` and yields a :class:`ground_station.link.Link`;
+  :func:`fleet_vehicles` is what a command that spreads work over the firmware runs
+  on: ``--sysid``'s, else every live one (``Link.discover``, ``--min-firmware N``).
 * :func:`emit` prints one JSON document under ``--json``, else calls the rich
   renderer; :func:`progress` is a rich progress bar on stderr, silent under ``--json``.
 """
@@ -22,7 +24,7 @@ import sys
 from collections.abc import Callable, Iterator
 from typing import Any
 
-__all__ = ["add_link_options", "open_link", "emit", "progress", "console",
+__all__ = ["add_link_options", "open_link", "fleet_vehicles", "emit", "progress", "console",
            "link_defaults", "endpoint_arg", "sysid_arg", "timeout_arg", "table", "finite_arg",
            "count_arg"]
 
@@ -39,6 +41,7 @@ link_defaults: dict[str, Any] = {
     "clock": "lockstep",
     "json": False,
     "timeout": 10.0,
+    "min_firmware": 1,
 }
 
 
@@ -141,6 +144,9 @@ def add_link_options(parser: argparse.ArgumentParser, top_level: bool = False) -
                    help="clock of the --embedded fwsim (default lockstep)")
     add("--timeout", type=timeout_arg, metavar="S", default=d("timeout"),
         help="seconds to wait for the firmware to show up (default 10)")
+    add("--min-firmware", type=count_arg, metavar="N", default=d("min_firmware"),
+        help="commands that spread work over the firmware (design, robustness, leak-study) "
+        "wait until N firmware are live (default 1; all found are used)")
     add("--json", action="store_true", default=d("json"),
                    help="machine-readable JSON on stdout")
 
@@ -187,6 +193,20 @@ def open_link(args: argparse.Namespace, *, embedded_args: tuple[str, ...] = ()) 
         yield link
 
 
+
+
+def fleet_vehicles(link, args: argparse.Namespace) -> list:
+    """The firmware a fleet command runs on: ``--sysid``'s, else every live one.
+
+    Every live firmware is found by :meth:`~ground_station.link.Link.discover` (a
+    liveliness query over zenoh), waiting for at least ``--min-firmware`` of them
+    within ``--timeout``.
+    """
+    sysid = _opt(args, "sysid")
+    if sysid is not None:
+        return [link.vehicle(sysid)]
+    found = link.discover(int(_opt(args, "min_firmware")), float(_opt(args, "timeout")))
+    return [link.vehicle(s) for s in found]
 
 
 def emit(args: argparse.Namespace, data: dict, render: Callable[[], None]) -> None:

@@ -103,21 +103,6 @@ def settings_from_args(args: argparse.Namespace):
     return DesignSettings(**kw)
 
 
-def _vehicles(link: Any, args: argparse.Namespace) -> list[Any]:
-    sysid = getattr(args, "sysid", None)
-    if sysid is not None:
-        return [link.vehicle(sysid)]
-    found = list(link.vehicles())
-    if not found:
-        # just connected: give the firmware a heartbeat period to be heard
-        link.wait_vehicles(1, timeout=5.0)
-        time.sleep(0.3)  # let the other firmware on the bus be heard as well
-        found = list(link.vehicles())
-    if not found:
-        raise GcsError("no firmware answered: start fwsim or use --embedded")
-    return [link.vehicle(v) for v in found]
-
-
 def render(data: dict[str, Any]) -> None:
     """The verdicts, then every thesis table with the thesis's figures beside ours."""
     from rich.console import Console
@@ -153,12 +138,14 @@ def execute(args: argparse.Namespace) -> dict[str, Any]:
     settings = settings_from_args(args)
     state = Path(args.state) if args.state else Path(args.out) / "state"
     with common.open_link(args) as link:
-        runner = ExperimentRunner(_vehicles(link, args), state)
+        runner = ExperimentRunner(common.fleet_vehicles(link, args), state)
         # progress on stderr (silent under --json, so stdout stays one JSON object)
         with common.progress(args) as bar:
             data, extra = run_design(runner, settings, progress=bar)
     if not args.no_report:
+        t0 = time.perf_counter()
         data["report"] = str(write_report(data, extra, args.out))
+        data["timings"]["report_s"] = time.perf_counter() - t0  # figures and Markdown
     data = jsonable(data)
     Path(args.out).mkdir(parents=True, exist_ok=True)
     (Path(args.out) / "design.json").write_text(json.dumps(data, indent=1, allow_nan=False))

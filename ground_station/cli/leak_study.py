@@ -98,16 +98,6 @@ def config_from_args(args: argparse.Namespace) -> Any:
     return StudyConfig(**overrides)
 
 
-def _vehicles(link: Any, args: argparse.Namespace) -> list[Any]:
-    """``--sysid``'s firmware, else every firmware alive (the study is shared out)."""
-    sysid = getattr(args, "sysid", None)
-    first = link.vehicle(sysid)  # waits for it (or for any), LinkError if none comes
-    if sysid is not None:
-        return [first]
-    others = [link.vehicle(s) for s in link.vehicles() if s != first.sysid]
-    return [first, *others]
-
-
 def render(data: dict[str, Any]) -> None:
     """Human-readable tables of the study."""
     from rich.console import Console
@@ -162,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     if args.threshold is not None and not (math.isfinite(args.threshold) and args.threshold > 0):
         raise GcsError(f"--threshold must be a percentage > 0, got {args.threshold}")
     with common.open_link(args) as link:
-        vehicles = _vehicles(link, args)
+        vehicles = common.fleet_vehicles(link, args)
         # progress goes to stderr (silent under --json) so stdout stays one clean object
         with common.progress(args) as bar:
             task = bar.add_task("leak study", total=1.0)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import threading
-import time
 from typing import TYPE_CHECKING, Any
 
 from ground_station.cli import common
@@ -21,10 +20,6 @@ if TYPE_CHECKING:
     from ground_station.studies import robustness as rb
 
 __all__ = ["add_parser", "run"]
-
-#: how long to listen for more firmware once the first one answered (s); the
-#: liveliness tokens and 1 Hz heartbeats of the others arrive within this
-_DISCOVERY_S = 1.5
 
 #: where the report goes without ``--out`` (the README's ``out/robustness``)
 DEFAULT_OUT = "out/robustness"
@@ -79,15 +74,8 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
     with common.open_link(args) as link:
-        sysid = getattr(args, "sysid", None)
-        if sysid is not None:
-            sysids = [link.vehicle(sysid).sysid]
-        else:
-            link.vehicle()  # waits for the first firmware to appear
-            if not getattr(args, "embedded", False):
-                time.sleep(_DISCOVERY_S)  # let the others on the bus announce themselves
-            sysids = list(link.vehicles())
-        vehicles = [link.vehicle(s) for s in sysids]
+        vehicles = common.fleet_vehicles(link, args)
+        sysids = [v.sysid for v in vehicles]
         lock = threading.Lock()
         with common.progress(args) as prog:
             overall = prog.add_task(f"robustness: {len(specs)} runs on {len(vehicles)} firmware",

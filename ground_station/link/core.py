@@ -27,6 +27,8 @@ if TYPE_CHECKING:  # the vehicle module imports this one
     from ground_station.telemetry.tlog_writer import TlogWriter
 
 _ALIVE_WINDOW = 3.5  # s: a firmware heard from within this is alive
+#: s: discover() answers once the firmware found and the peers connected stayed put this long
+DISCOVERY_SETTLE_S = 0.1
 
 
 @dataclass
@@ -231,6 +233,47 @@ class Link:
                     f"expected {count} firmware on {self.transport.name}, found {len(v)} "
                     f"({v}) within {timeout:g} s"
                 )
+            time.sleep(0.02)
+
+    def discover(self, min_count: int = 1, timeout: float | None = None,
+                 settle: float = DISCOVERY_SETTLE_S) -> list[int]:
+        """System ids of every live firmware, at least ``min_count`` of them.
+
+        Over zenoh a liveliness query on ``fwsim/*/alive`` answers every firmware the
+        network holds, whether or not its heartbeat has been heard yet; it is asked
+        again until at least ``min_count`` are found and neither the answer nor the set
+        of connected peers has changed for ``settle`` s (right after connecting, the
+        peers of the default discovery join within tens of ms). Over plain MAVLink the
+        firmware heard (HEARTBEAT) count, as :meth:`vehicles`.
+
+        Raises
+        ------
+        LinkError
+            Fewer than ``min_count`` within ``timeout`` s (default: the link's).
+        """
+        if int(min_count) < 1:
+            raise GcsError(f"min_count must be >= 1, got {min_count!r}")
+        timeout = self.default_timeout if timeout is None else timeout
+        deadline = time.monotonic() + timeout
+        query = getattr(self.transport, "discover", None)
+        last, since = None, time.monotonic()
+        while True:
+            now = time.monotonic()
+            found, peers = set(self.vehicles()), None
+            if query is not None:
+                tokens, peers = query(timeout=max(0.1, min(2.0, deadline - now)))
+                found |= tokens
+            state = (frozenset(found), peers)
+            if state != last:
+                last, since = state, time.monotonic()
+            settled = query is None or time.monotonic() - since >= settle
+            if len(found) >= min_count and settled:
+                return sorted(found)
+            if time.monotonic() > deadline:
+                raise LinkError(
+                    f"expected at least {min_count} firmware on {self.transport.name}, found "
+                    f"{len(found)} ({sorted(found)}) within {timeout:g} s (is fwsim running? "
+                    f"same --connect/--listen/--mavlink?)")
             time.sleep(0.02)
 
     def vehicle(self, sysid: int | None = None, timeout: float | None = None) -> Vehicle:

@@ -32,6 +32,7 @@ from __future__ import annotations
 import json
 import os
 import select
+import socket
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -54,7 +55,9 @@ __all__ = [
 #: the well-known loopback endpoint of the default discovery
 DEFAULT_HUB = "tcp/127.0.0.1:7447"
 
-OnData = Callable[[bytes, "int | None"], None]
+#: ``on_data(data, sysid, sender)``: ``sender`` names the process that sent the bytes
+#: (see :class:`Transport`), None when the transport cannot tell
+OnData = Callable[[bytes, "int | None", "str | None"], None]
 
 
 def hub_endpoint() -> str:
@@ -143,10 +146,18 @@ def _undeclare(entities) -> None:
 
 
 class Transport:
-    """Bytes in, bytes out. Subclasses call ``self._deliver(data, sysid)``.
+    """Bytes in, bytes out. Subclasses call ``self._deliver(data, sysid, sender)``.
 
     ``whole_payloads`` is True when every delivery ends on a frame boundary
     (zenoh payloads, datagrams), False for byte streams (serial, TCP).
+
+    ``sender`` is the *link identity* of the process that sent the bytes, a short
+    string: ``"z:HEX"`` for a ground station's zenoh puts (its random per-process id
+    travels as the put's attachment), ``"udp:HOST:PORT"`` for a datagram's source
+    address (one per process: each has its own socket), None when the transport
+    cannot tell (a byte stream, a put without attachment). The firmware keys its
+    resend detection and its experiment sessions on it: a new process is never
+    taken for a resend of the previous one's command.
     """
 
     whole_payloads = True
@@ -158,10 +169,10 @@ class Transport:
         """Set the callback for incoming bytes (called from a transport thread)."""
         self._on_data = on_data
 
-    def _deliver(self, data: bytes, sysid: int | None) -> None:
+    def _deliver(self, data: bytes, sysid: int | None, sender: str | None = None) -> None:
         cb = self._on_data
         if cb is not None:
-            cb(data, sysid)
+            cb(data, sysid, sender)
 
     def send(self, data: bytes, sysid: int | None = None) -> None:  # pragma: no cover
         raise NotImplementedError
@@ -188,7 +199,9 @@ class FirmwareZenoh(Transport):
         self._records: zenoh.Queryable | None = None
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        self._deliver(sample.payload.to_bytes(), None)
+        att = sample.attachment
+        sender = f"z:{att.to_bytes().hex()}" if att is not None else None
+        self._deliver(sample.payload.to_bytes(), None, sender)
 
     def send(self, data: bytes, sysid: int | None = None) -> None:
         if data:
@@ -229,10 +242,13 @@ class GcsZenoh(Transport):
     """The ground station's side: all firmware out-keys, per-firmware in-keys, liveliness."""
 
     def __init__(
-        self, session: zenoh.Session, on_alive: Callable[[int, bool], None] | None = None
+        self, session: zenoh.Session, on_alive: Callable[[int, bool], None] | None = None,
+        identity: bytes | None = None,
     ) -> None:
         super().__init__()
         self.session = session
+        #: this process's link identity, sent as the attachment of every put
+        self.identity = identity if identity is not None else os.urandom(8)
         self._pubs: dict[int, zenoh.Publisher] = {}
         self._lock = threading.Lock()
         self._on_alive = on_alive
@@ -266,7 +282,7 @@ class GcsZenoh(Transport):
                 pub = self._pubs.get(target)
                 if pub is None:
                     pub = self._pubs[target] = _publisher(self.session, wire.key_in(target))
-            pub.put(data)
+            pub.put(data, attachment=self.identity)
 
     def discover(self, timeout: float = 2.0) -> tuple[set[int], frozenset[str]]:
         """Every firmware whose liveliness token the zenoh network holds now.
@@ -333,6 +349,22 @@ class MavlinkTransport(Transport):
         self._thread = threading.Thread(target=self._run, name=f"mavlink:{conn}", daemon=True)
         self._thread.start()
 
+    def _read(self) -> tuple[bytes, str | None]:
+        """One read: the bytes and, for UDP, the sender's address as its identity."""
+        conn = self._conn
+        if isinstance(getattr(conn, "port", None), socket.socket) and \
+                conn.port.type == socket.SOCK_DGRAM:
+            try:
+                data, addr = conn.port.recvfrom(65535)
+            except BlockingIOError:
+                return b"", None
+            if getattr(conn, "udp_server", False):
+                # what pymavlink's own recv does: udpin answers every peer that spoke
+                conn.clients.add(addr)
+                conn.clients_last_alive[addr] = time.time()
+            return data, f"udp:{addr[0]}:{addr[1]}"
+        return bytes(conn.recv(65535)), None
+
     def _run(self) -> None:
         port = getattr(self._conn, "port", None)
         fileno = None
@@ -349,14 +381,14 @@ class MavlinkTransport(Transport):
                 if not ready:
                     continue
             try:
-                data = self._conn.recv(65535)
+                data, sender = self._read()
             except OSError:
                 if self._stop.is_set():
                     return
                 time.sleep(0.01)
                 continue
             if data:
-                self._deliver(bytes(data), None)
+                self._deliver(data, None, sender)
             elif fileno is None:
                 time.sleep(0.001)
 

@@ -25,12 +25,14 @@ import math
 import numbers
 import os
 import struct
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from shared.framing import V2_MAGIC, FrameReader, split_frames, take_frame  # noqa: E402
 
 if TYPE_CHECKING:  # numpy is imported by the sample functions only: the parameter
     import numpy as np  # and command paths (gcs params get) do without it
@@ -58,6 +60,7 @@ __all__ = [
     "split_frames",
     "take_frame",
     "FrameReader",
+    "MAX_INBOUND_PAYLOAD",
     "frame_msgid",
     "frame_is_signed",
     "SAMPLES_NAME",
@@ -66,6 +69,7 @@ __all__ = [
     "pack_samples",
     "unpack_samples",
     "param_to_wire",
+    "FLOAT32_MAX",
     "param_from_wire",
     "STATE_CHANGING_MSGIDS",
     "LOG_DATA_LEN",
@@ -275,91 +279,12 @@ class StatusTextJoiner:
 
 # --- frames -------------------------------------------------------------------
 
-_V2_MAGIC = 0xFD
-_V1_MAGIC = 0xFE
+_V2_MAGIC = V2_MAGIC
 
-
-def take_frame(buf: bytearray) -> bytes | None:
-    """Cut one whole MAVLink frame off the front of ``buf`` (consumed in place).
-
-    Bytes before a start marker are dropped (garbage); an incomplete frame at
-    the end stays in ``buf`` and None is returned. The frame is not CRC-checked
-    here: :class:`FrameReader` decodes it and resynchronises on failure.
-    """
-    if not buf:
-        return None
-    start = -1
-    for i, b in enumerate(buf):
-        if b == _V2_MAGIC or b == _V1_MAGIC:
-            start = i
-            break
-    if start < 0:
-        buf.clear()
-        return None
-    if start:
-        del buf[:start]
-    if buf[0] == _V2_MAGIC:
-        if len(buf) < 10:
-            return None
-        length = 10 + buf[1] + 2 + (13 if buf[2] & mavlink.MAVLINK_IFLAG_SIGNED else 0)
-    else:
-        if len(buf) < 6:
-            return None
-        length = 6 + buf[1] + 2
-    if len(buf) < length:
-        return None
-    frame = bytes(buf[:length])
-    del buf[:length]
-    return frame
-
-
-def split_frames(buf: bytearray) -> Iterator[bytes]:
-    """Every whole frame at the front of ``buf`` (see :func:`take_frame`)."""
-    while (frame := take_frame(buf)) is not None:
-        yield frame
-
-
-class FrameReader:
-    """Turns a byte stream into ``(frame, message)`` pairs, surviving garbage.
-
-    A frame that fails to decode (bad CRC, bad length, truncated) counts in
-    ``bad`` and parsing resumes one byte after its start marker, so a false
-    start marker inside garbage never swallows the real frame after it.
-    Frames of message ids outside the ``common`` dialect are dropped as garbage:
-    without the id's CRC_EXTRA their checksum cannot be verified.
-    """
-
-    def __init__(self, mav: mavlink.MAVLink) -> None:
-        self.mav = mav
-        self.buf = bytearray()
-        self.bad = 0
-        self.good = 0
-
-    def feed(self, data: bytes, *, whole: bool = True) -> list[tuple[bytes, object]]:
-        """Parse ``data``; ``whole`` means it ends on a frame boundary (a zenoh payload
-        or a datagram), so a tail that does not complete is garbage and is rescanned
-        for frames inside it instead of waiting for more bytes."""
-        self.buf += data
-        out: list[tuple[bytes, object]] = []
-        while True:
-            while (frame := take_frame(self.buf)) is not None:
-                try:
-                    msg = self.mav.decode(bytearray(frame))
-                    if isinstance(msg, mavlink.MAVLink_unknown):
-                        # pymavlink cannot CRC-check an id it does not know: such a
-                        # "frame" is as likely garbage that would swallow real frames
-                        raise ValueError("unknown message id")
-                except Exception:  # pymavlink raises MAVError and, on odd input, others
-                    self.bad += 1
-                    self.buf[:0] = frame[1:]
-                    continue
-                self.good += 1
-                out.append((frame, msg))
-            if not self.buf or not (whole or len(self.buf) > 4096):
-                return out
-            # an unfinished "frame" at the end of a whole payload: a false start marker
-            self.bad += 1
-            del self.buf[:1]
+#: largest zenoh payload / datagram the firmware takes in, bytes (58 maximal frames);
+#: a bigger one is dropped unread and counted (a MAVLink peer never needs more: the
+#: ground station sends one frame per payload)
+MAX_INBOUND_PAYLOAD = 16384
 
 
 def frame_msgid(frame: bytes) -> int:
@@ -378,6 +303,8 @@ def frame_is_signed(frame: bytes) -> bool:
 
 _F32 = struct.Struct("<f")
 _I32 = struct.Struct("<i")
+#: the largest finite float32: PARAM_VALUE and COMMAND_LONG values travel as float32
+FLOAT32_MAX = _F32.unpack(b"\xff\xff\x7f\x7f")[0]
 
 
 def param_to_wire(value: float | int, param_type: int) -> float:
@@ -387,7 +314,12 @@ def param_to_wire(value: float | int, param_type: int) -> float:
     the int32's four bytes are reinterpreted as a float32.
     """
     if param_type == mavlink.MAV_PARAM_TYPE_REAL32:
-        return _to_float32(value)
+        v = float(value)
+        if math.isfinite(v) and abs(v) > FLOAT32_MAX:
+            # it would travel as inf and be refused as "not finite": say what is wrong
+            raise ValueError(f"{v:g} does not fit the float32 a REAL32 parameter travels in "
+                             f"(|x| <= {FLOAT32_MAX:g})")
+        return _to_float32(v)
     if param_type == mavlink.MAV_PARAM_TYPE_INT32:
         return _F32.unpack(_I32.pack(int(value)))[0]
     raise ValueError(f"unsupported param_type {param_type}: expected REAL32 (9) or INT32 (6)")

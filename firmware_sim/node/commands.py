@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from shared import wire
 from shared.events import Kind
@@ -11,14 +13,66 @@ from shared.transport import Transport
 from shared.wire import mavlink
 
 
+class CommandKey(NamedTuple):
+    """What makes two COMMAND_LONGs the same request: who sent it, and its content."""
+
+    sender: str | None  # link identity (shared.transport.Transport), None if unknown
+    target: tuple[int, int]  # the sender's (sysid, compid): where the ACKs go
+    command: int
+    params: tuple
+
+
 @dataclass
-class _LastCommand:
-    key: tuple
+class _Command:
+    key: CommandKey
     ack: tuple | None = None  # (result, progress, result_param2) once final
 
 
 def _canon(x: float) -> float | str:
     return "nan" if isinstance(x, float) and math.isnan(x) else x
+
+
+class CommandMemory:
+    """The last command of each (sender, source, command id), to answer its resends.
+
+    A resend (confirmation > 0) is the same request only when it comes from the
+    same sender with the same content. Keyed by sender, a new ground-station process
+    whose first transmission was lost is never answered with the previous process's
+    result (issue 13: ``gcs run`` got the previous run's record), and one command
+    arriving between another's resends (an ABORT, a SET_MESSAGE_INTERVAL) does not
+    make them look new. The :data:`LIMIT` most recent slots are kept.
+    """
+
+    LIMIT = 64
+
+    def __init__(self) -> None:
+        self._slots: collections.OrderedDict[tuple, _Command] = collections.OrderedDict()
+        #: the command being handled (its handler's final ACK is recorded on it)
+        self.current: _Command | None = None
+
+    @staticmethod
+    def _slot(key: CommandKey) -> tuple:
+        return key.sender, key.target, key.command
+
+    def resend_of(self, key: CommandKey) -> _Command | None:
+        """The remembered command this one repeats, if any."""
+        entry = self._slots.get(self._slot(key))
+        return entry if entry is not None and entry.key == key else None
+
+    def take(self, key: CommandKey) -> _Command:
+        """Remember a new command (it replaces its slot's previous one)."""
+        slot = self._slot(key)
+        self._slots.pop(slot, None)
+        self._slots[slot] = self.current = _Command(key)
+        while len(self._slots) > self.LIMIT:
+            self._slots.popitem(last=False)
+        return self.current
+
+    def done(self, key: CommandKey, ack: tuple) -> None:
+        """Record the final ACK of ``key`` (what its resends are answered)."""
+        entry = self.resend_of(key)
+        if entry is not None:
+            entry.ack = ack
 
 
 class CommandProtocol:
@@ -29,20 +83,20 @@ class CommandProtocol:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
                   msg.param7)
         target = (msg.get_srcSystem(), msg.get_srcComponent())
-        key = (msg.command, target, tuple(_canon(p) for p in params))
-        last = self.last_command
-        if msg.confirmation > 0 and last is not None and last.key == key:
-            # a resend of the command we already took: answer its state, do not redo it
+        key = CommandKey(self.sender, target, msg.command, tuple(_canon(p) for p in params))
+        last = self.commands.resend_of(key) if msg.confirmation > 0 else None
+        if last is not None:
+            # a resend of a command we already took: answer its state, do not redo it
             if last.ack is not None:
                 self._ack(msg.command, last.ack[0], via, last.ack[1], last.ack[2], target)
-            elif self.run is not None:
+            elif self.run is not None and self.run.command_key == key:
                 self._ack(msg.command, mavlink.MAV_RESULT_IN_PROGRESS, via,
                           max(self.run.last_progress_pct, 0), self.run.record_id, target)
-            elif self.pending is not None:
+            elif self.pending is not None and self.pending.key == key:
                 self._ack(msg.command, mavlink.MAV_RESULT_IN_PROGRESS, via, 0,
                           self.pending.record_id, target)
             return
-        self.last_command = _LastCommand(key)
+        self.commands.take(key)
         method = COMMAND_METHODS.get(msg.command)
         if method is None:
             self._final_ack(msg.command, mavlink.MAV_RESULT_UNSUPPORTED, via, target)
@@ -55,9 +109,9 @@ class CommandProtocol:
 
     def _final_ack(self, command: int, result: int, via: Transport | None,
                    target: tuple[int, int], param2: int = 0, progress: int = 0) -> None:
-        if self.last_command is not None and self.last_command.key[0] == command \
-                and self.last_command.ack is None:
-            self.last_command.ack = (result, progress, param2)
+        current = self.commands.current
+        if current is not None and current.key.command == command and current.ack is None:
+            current.ack = (result, progress, param2)
         self._ack(command, result, via, progress, param2, target)
 
     def _deny(self, command: int, reason: str, via, target, result=None, param2: int = 0) -> None:

@@ -7,14 +7,14 @@ queue, frame dispatch (signing checks, target check), and the slow tasks.
 
 from __future__ import annotations
 
-import queue
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from firmware_sim.node.commands import CommandProtocol, _LastCommand
+from firmware_sim.node.commands import CommandMemory, CommandProtocol
 from firmware_sim.node.experiments import ExperimentControl, ExperimentRun, _PendingRun
+from firmware_sim.node.inbox import Inbox
 from firmware_sim.node.logs import LogProtocol
 from firmware_sim.node.params_server import ParamProtocol
 from firmware_sim.node.tasks import Task, TaskTable
@@ -102,8 +102,10 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
             self.log(f"ignored saved parameter: {msg}")
         self.transports: list[Transport] = []
         self._readers: dict[int, wire.FrameReader] = {}
-        self.inbox: queue.SimpleQueue[tuple[bytes, Transport]] = queue.SimpleQueue()
+        self.inbox = Inbox()
         self.wakeup = threading.Event()
+        #: link identity of the frame being handled (shared.transport.Transport: sender)
+        self.sender: str | None = None
         self._out: dict[int, list[bytes]] = {}
         #: something queued answers a request (sent ``to`` a transport), not a broadcast
         self.reply_pending = False
@@ -124,7 +126,7 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
             engine_ready.set()
         self.engine_ready = engine_ready
         self.pending: _PendingRun | None = None
-        self.last_command: _LastCommand | None = None
+        self.commands = CommandMemory()
         self.last_gcs_heartbeat: float | None = None
         self.failsafe = False
         self.counters = {
@@ -149,9 +151,12 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
         self.transports.append(via)
         self._readers[id(via)] = wire.FrameReader(wire.new_mav(self.sysid, wire.FW_COMPID))
 
-        def on_data(data: bytes, _sysid: int | None, _via: Transport = via) -> None:
-            self.inbox.put((data, _via))
-            self.wakeup.set()
+        whole = getattr(via, "whole_payloads", True)
+
+        def on_data(data: bytes, _sysid: int | None, sender: str | None = None,
+                    _via: Transport = via) -> None:
+            if self.inbox.put(data, _via, sender, whole):
+                self.wakeup.set()
 
         via.set_receiver(on_data)
         serve = getattr(via, "serve_records", None)
@@ -201,13 +206,10 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
     def service(self, now: float | None = None) -> None:
         """Handle every queued incoming frame, then the slow tasks."""
         now = time.monotonic() if now is None else now
-        while True:
-            try:
-                data, via = self.inbox.get_nowait()
-            except queue.Empty:
-                break
+        for data, via, sender in self.inbox.take():
             reader = self._readers[id(via)]
             bad_before = reader.bad
+            self.sender = sender
             for frame, msg in reader.feed(data, whole=getattr(via, "whole_payloads", True)):
                 self.counters["frames_in"] += 1
                 try:
@@ -216,6 +218,9 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
                     self.counters["bad_frames"] += 1
                     self.log(f"error handling {msg.get_type()}: {exc!r}")
             self.counters["bad_frames"] += reader.bad - bad_before
+        self.sender = None
+        if self.inbox.pending:
+            self.wakeup.set()  # the budget ran out: the loop comes straight back
         self.tasks.run_due(now)
 
     # --- helpers for sending state -------------------------------------------------
@@ -243,6 +248,8 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
         health = SYS_STATUS_NO_FAULT & ~faults
         errors = (
             self.counters["bad_frames"]
+            + self.inbox.oversize
+            + self.inbox.overflow
             + self.counters["unsigned_refused"]
             + self.counters["badsig_refused"]
             + self.counters["replay_refused"]

@@ -68,11 +68,11 @@ class ExperimentControl:
             return
         record_id = self.state.next_record_id()
         if not self.engine_ready.is_set():
-            self.pending = _PendingRun(command, p, via, target, self.last_command.key, record_id,
-                                       time.monotonic())
+            self.pending = _PendingRun(command, p, via, target, self.commands.current.key,
+                                       record_id, time.monotonic())
             self._ack(command, mavlink.MAV_RESULT_IN_PROGRESS, via, 0, record_id, target)
             return
-        self._start_run(command, p, via, target, self.last_command.key, record_id, False)
+        self._start_run(command, p, via, target, self.commands.current.key, record_id, False)
 
     def poll_pending(self, now: float) -> None:
         """Start a pending run once the engine is loaded (keep-alive acks meanwhile)."""
@@ -82,8 +82,7 @@ class ExperimentControl:
         if pr.abort is not None:
             self.pending = None
             self.event(Kind.COMMAND_FAILED, _RUN, f"{pr.abort} (before it started)")
-            if self.last_command is not None and self.last_command.key == pr.key:
-                self.last_command.ack = (mavlink.MAV_RESULT_FAILED, 0, pr.record_id)
+            self.commands.done(pr.key, (mavlink.MAV_RESULT_FAILED, 0, pr.record_id))
             self._ack(pr.command, mavlink.MAV_RESULT_FAILED, pr.reply_to, 0, pr.record_id,
                       pr.target)
         elif self.engine_ready.is_set():
@@ -100,7 +99,9 @@ class ExperimentControl:
             setup, meta = self._experiment_setup(p)
         except (ValueError, KeyError) as exc:
             # after an IN_PROGRESS the refusal must carry the id the client locked onto
-            self._deny(command, f"bad args: {exc}", via, target, param2=record_id if acked else 0)
+            param2 = record_id if acked else 0
+            self._deny(command, f"bad args: {exc}", via, target, param2=param2)
+            self.commands.done(key, (mavlink.MAV_RESULT_DENIED, 0, param2))
             return
         from firmware_sim.engine import COLUMNS, Experiment
 
@@ -109,6 +110,9 @@ class ExperimentControl:
         meta["id"] = record_id
         meta["clock"] = self.clock
         meta["sysid"] = self.sysid
+        # the request this record answers, so a client can check it got its own:
+        # the seven params as they arrived (float32) and the sender's link identity
+        meta["request"] = {"params": [float(x) for x in p], "sender": key.sender}
         self._new_monitor()
         self.run = ExperimentRun(record_id, Experiment(setup), meta, key, via, time.monotonic(),
                                  stream=RecordStream(COLUMNS))
@@ -191,7 +195,7 @@ class ExperimentControl:
             ):
                 run.last_progress_pct, run.last_progress_wall = pct, wall
                 self._ack(wire.CMD_RUN_EXPERIMENT, mavlink.MAV_RESULT_IN_PROGRESS, run.reply_to,
-                          min(pct, 99), run.record_id, run.command_key[1])
+                          min(pct, 99), run.record_id, run.command_key.target)
             return
         self._finish(run)
 
@@ -208,7 +212,7 @@ class ExperimentControl:
             monitor={"ticks": [int(x) for x in ticks], "d4": [float(x) for x in d4]},
         )
         data = run.stream.finish(run.record_id, meta, exp)
-        command, target = wire.CMD_RUN_EXPERIMENT, run.command_key[1]
+        command, target = wire.CMD_RUN_EXPERIMENT, run.command_key.target
         self.run = None
         try:
             self.state.save_record_bytes(run.record_id, data)
@@ -228,8 +232,7 @@ class ExperimentControl:
             self._final_run_ack(command, mavlink.MAV_RESULT_ACCEPTED, run, target, run.record_id)
 
     def _final_run_ack(self, command, result, run, target, rid) -> None:
-        if self.last_command is not None and self.last_command.key == run.command_key:
-            self.last_command.ack = (result, 100, rid)
+        self.commands.done(run.command_key, (result, 100, rid))
         self._ack(command, result, run.reply_to, 100, rid, target)
 
     @property

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 import queue
+import struct
 import time
 from collections.abc import Callable
 
@@ -55,6 +57,10 @@ class CommandClient:
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         if len(p) != 7:
             raise GcsError(f"COMMAND_LONG takes at most 7 params, got {len(params)}")
+        for i, x in enumerate(p, 1):
+            if math.isfinite(x) and abs(x) > wire.FLOAT32_MAX:
+                raise GcsError(f"COMMAND_LONG param {i} = {x:g} does not fit the float32 it "
+                               f"travels in (|x| <= {wire.FLOAT32_MAX:g})")
 
         def pred(m) -> bool:
             if not self._from_me(m):
@@ -92,10 +98,14 @@ class CommandClient:
                 except queue.Empty:
                     now = time.monotonic()
                     if now - last_activity > idle_timeout:
+                        # the truth is unknown here, and the message says so: a command
+                        # whose acks were all lost may have run
+                        outcome = ("it started; how it ended is unknown" if acked else
+                                   f"{confirmation + 1} sends; whether it was taken is unknown")
                         raise LinkError(
                             f"{what} on firmware {self.sysid}: no "
                             f"{'progress' if acked else 'ack'} for {idle_timeout:g} s "
-                            f"(is the firmware running?)") from None
+                            f"({outcome}; is the firmware running?)") from None
                     if not acked or now - last_activity > 2.0:
                         confirmation = min(confirmation + 1, 255)
                         self._send(self.link.mav.command_long_encode(
@@ -173,13 +183,54 @@ class CommandClient:
             partial record of a failed run.
         """
         pid = _profile_id(profile)
-        ack = self.command(
-            wire.CMD_RUN_EXPERIMENT, pid, amplitude, duration, esyn_pct, seed, source_record,
-            leak_ki, progress=progress, timeout=timeout,
-        )
+        params = (pid, amplitude, duration, esyn_pct, seed, source_record, leak_ki)
+        held = dict(self.held)
+        ack = self.command(wire.CMD_RUN_EXPERIMENT, *params, progress=progress, timeout=timeout)
         if progress is not None:
             progress(1.0)
-        return int(ack.result_param2)
+        rid = int(ack.result_param2)
+        # as the firmware got them: COMMAND_LONG params are float32 on the wire
+        f32 = struct.Struct("<f")
+        self.requests[rid] = (tuple(f32.unpack(f32.pack(x))[0] for x in params), held)
+        return rid
+
+    def verify_record(self, rec) -> None:
+        """Check that a record this client asked for answers its request.
+
+        The record's meta carries the request it was made for (``meta["request"]``:
+        the seven RUN_EXPERIMENT params as the firmware got them, and the sender's
+        link identity) and every parameter (``meta["params"]``). A record of ours must
+        match the params we sent, our identity where the transport carries it
+        end to end (zenoh), and every value this client set and saw confirmed before
+        asking. Records we did not ask for are not checked.
+
+        Raises
+        ------
+        LinkError
+            The firmware answered with a record made for another request or with
+            other settings: its data must not be taken for ours.
+        """
+        mine = self.requests.get(rec.id)
+        if mine is None:
+            return
+        sent, held = mine
+        req = rec.meta.get("request") or {}
+        got = tuple(float(x) for x in req.get("params", ()))
+        why = None
+        if not _same_floats(got, sent):
+            why = f"it answers RUN_EXPERIMENT params {got}, we sent {sent}"
+        identity = getattr(self.link.transport, "identity", None)
+        sender = req.get("sender")
+        if why is None and identity is not None and str(sender).startswith("z:") \
+                and sender != f"z:{identity.hex()}":
+            why = f"it was requested by link {sender}, we are z:{identity.hex()}"
+        params = rec.meta.get("params", {})
+        for name, value in held.items():
+            if why is None and name in params and float(params[name]) != float(value):
+                why = f"it was made with {name} = {params[name]:g}, this client set {value:g}"
+        if why is not None:
+            raise LinkError(f"firmware {self.sysid}: record {rec.id} is not the one asked "
+                            f"for: {why}")
 
     def abort(self) -> None:
         """ABORT_EXPERIMENT (MAV_CMD_USER_2): the running experiment ends FAILED."""
@@ -220,6 +271,12 @@ class CommandClient:
             self.link.unexpect(w)
 
 
+
+
+def _same_floats(a: tuple, b: tuple) -> bool:
+    """Equal element by element, NaN equal to NaN (the leak override's 'none')."""
+    return len(a) == len(b) and all(x == y or (math.isnan(x) and math.isnan(y))
+                                    for x, y in zip(a, b, strict=True))
 
 
 def _profile_id(profile: int | str) -> int:

@@ -105,7 +105,7 @@ class Link:
         self._hb_thread.start()
 
     # --- plumbing ----------------------------------------------------------------
-    def _on_data(self, data: bytes, sysid: int | None) -> None:
+    def _on_data(self, data: bytes, sysid: int | None, sender: str | None = None) -> None:
         now = time.time()
         with self._lock:
             reader = self._readers.get(sysid)
@@ -435,7 +435,7 @@ def connect(
         else:
             session = _transport.open_zenoh(connect=as_list(connect), listen=as_list(listen),
                                             config_file=zenoh_config)
-            t = _transport.GcsZenoh(session)
+            t = _transport.GcsZenoh(session)  # its own random link identity
     except ValueError as exc:
         if writer is not None:
             writer.close()

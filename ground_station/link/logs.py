@@ -15,7 +15,7 @@ import time
 from typing import TYPE_CHECKING
 
 from ground_station.errors import GcsError, LinkError
-from ground_station.link.params import _PARAM_RETRIES, _PARAM_TIMEOUT
+from ground_station.link import retry
 from shared import wire
 
 if TYPE_CHECKING:  # numpy and the record codec load with the first record fetched
@@ -33,56 +33,61 @@ class LogClient:
     """Records from the firmware: one zenoh get, or the MAVLink log protocol; CRC-checked."""
 
     # --- records -------------------------------------------------------------------
-    def log_entries(self, timeout: float = 3.0) -> list[dict]:
-        """LOG_REQUEST_LIST: every record as {id, size, time_utc}."""
+    def log_entries(self, timeout: float | None = None) -> list[dict]:
+        """LOG_REQUEST_LIST: every record as {id, size, time_utc}.
+
+        Resent by the link's retry policy (:mod:`ground_station.link.retry`) until
+        every entry came (``timeout`` s per try instead, when given); entries from
+        earlier tries are kept.
+        """
+        policy = retry.REQUEST if timeout is None else retry.RetryPolicy(3, timeout / 3)
         entries: dict[int, dict] = {}
+        total = None
         w = self.link.expect(lambda m: self._from_me(m) and m.get_type() == "LOG_ENTRY")
+        send = lambda: self._send(self.link.mav.log_request_list_encode(  # noqa: E731
+            self.sysid, wire.FW_COMPID, 0, 0xFFFF))
         try:
-            for _ in range(_PARAM_RETRIES):
-                self._send(self.link.mav.log_request_list_encode(
-                    self.sysid, wire.FW_COMPID, 0, 0xFFFF))
-                total = None
-                try:
-                    while total is None or len(entries) < total:
-                        m = w.q.get(timeout=timeout / _PARAM_RETRIES)
-                        total = m.num_logs
-                        if m.id:
-                            entries[m.id] = {"id": m.id, "size": m.size, "time_utc": m.time_utc}
+            for m in retry.answers(w, send, policy):
+                total = m.num_logs
+                if m.id:
+                    entries[m.id] = {"id": m.id, "size": m.size, "time_utc": m.time_utc}
+                if len(entries) >= total:
                     return [entries[k] for k in sorted(entries)]
-                except queue.Empty:
-                    continue
         finally:
             self.link.unexpect(w)
-        raise LinkError(f"no LOG_ENTRY list from firmware {self.sysid}")
+        got = "nothing" if total is None else f"{len(entries)} of {total} entries"
+        raise LinkError(f"no LOG_ENTRY list from firmware {self.sysid}: {got} after "
+                        f"{policy.describe()}")
 
     def _log_size(self, record_id: int) -> int:
         """Size of a record from LOG_ENTRY. Entries about other ids (answers to other
         ground stations) are ignored; an empty entry (id 0) means "not there" unless
-        the entry asked for comes right after it."""
+        the entry asked for comes within 0.3 s after it."""
         w = self.link.expect(lambda m: self._from_me(m) and m.get_type() == "LOG_ENTRY"
                              and m.id in (0, record_id))
-        empty = None
+        send = lambda: self._send(self.link.mav.log_request_list_encode(  # noqa: E731
+            self.sysid, wire.FW_COMPID, record_id, record_id))
         try:
-            for _ in range(_PARAM_RETRIES):
-                self._send(self.link.mav.log_request_list_encode(
-                    self.sysid, wire.FW_COMPID, record_id, record_id))
-                deadline = time.monotonic() + (0.3 if empty else _PARAM_TIMEOUT)
-                while (remaining := deadline - time.monotonic()) > 0:
-                    try:
-                        m = w.q.get(timeout=remaining)
-                    except queue.Empty:
-                        break
-                    if m.id == record_id:
-                        return int(m.size)
-                    empty = m
-                    deadline = min(deadline, time.monotonic() + 0.3)
-                if empty is not None:
-                    raise GcsError(
-                        f"firmware {self.sysid} has no record {record_id} "
-                        f"({empty.num_logs} records, last id {empty.last_log_num})")
+            for m in retry.answers(w, send):
+                if m.id == record_id:
+                    return int(m.size)
+                empty = m
+                break
+            else:
+                raise LinkError(f"no LOG_ENTRY for record {record_id} from firmware "
+                                f"{self.sysid} after {retry.REQUEST.describe()}")
+            deadline = time.monotonic() + 0.3
+            while (remaining := deadline - time.monotonic()) > 0:
+                try:
+                    m = w.q.get(timeout=remaining)
+                except queue.Empty:
+                    break
+                if m.id == record_id:
+                    return int(m.size)
         finally:
             self.link.unexpect(w)
-        raise LinkError(f"no LOG_ENTRY for record {record_id} from firmware {self.sysid}")
+        raise GcsError(f"firmware {self.sysid} has no record {record_id} "
+                       f"({empty.num_logs} records, last id {empty.last_log_num})")
 
     def fetch_record_bytes(self, record_id: int, idle_timeout: float = 3.0,
                            via: str = "auto") -> bytes:
@@ -163,7 +168,9 @@ class LogClient:
         """Download and verify record ``record_id`` (``via``: see :data:`RECORD_VIA`).
 
         The one path of every record, whichever way its bytes came: CRC-32 end to
-        end, then the record must be the one asked for (its id).
+        end, then the record must be the one asked for (its id) and, for a record
+        this client asked for, answer that request
+        (:meth:`~ground_station.link.commands.CommandClient.verify_record`).
 
         Raises
         ------
@@ -181,6 +188,7 @@ class LogClient:
         if rec.id != int(record_id):
             raise LinkError(f"asked firmware {self.sysid} for record {record_id}, "
                             f"got record {rec.id}")
+        self.verify_record(rec)  # ours must answer our request (CommandClient)
         return rec
 
 

@@ -16,13 +16,11 @@ import time
 from collections.abc import Callable, Iterable, Mapping
 
 from ground_station.errors import GcsError, LinkError, RejectedError
+from ground_station.link import retry
 from shared import events, wire
 from shared.events import Kind
 from shared.signing import is_refusal
 from shared.wire import mavlink
-
-_PARAM_TIMEOUT = 1.0  # s per attempt
-_PARAM_RETRIES = 3
 
 
 class ParamClient:
@@ -30,13 +28,14 @@ class ParamClient:
 
     # --- parameters --------------------------------------------------------------
     def _param_exchange(self, name: str, request, what: str,
-                        accept: Callable[[object], bool] | None = None) -> object:
+                        accept: Callable[[object], bool] | None = None) -> object | None:
         """Send ``request()`` until a PARAM_VALUE for ``name`` that ``accept``s comes.
 
         Every ground station on the bus sees every PARAM_VALUE: one that does not
-        match (another station's set) is kept aside and only returned when nothing
-        better came after all retries. A refusal STATUSTEXT returns the unchanged
-        PARAM_VALUE that follows it, marked with ``_refusal``.
+        match (another station's set, a late answer) is kept aside and returned when
+        nothing better came after all tries; None when nothing came at all. A refusal
+        STATUSTEXT returns the unchanged PARAM_VALUE that follows it, marked with
+        ``_refusal`` (:class:`RejectedError` if that one is lost).
         """
         def pred(m) -> bool:
             if not self._from_me(m):
@@ -50,35 +49,23 @@ class ParamClient:
         w = self.link.expect(pred)
         stray = None
         try:
-            for _ in range(_PARAM_RETRIES):
-                self._send(request())
-                deadline = time.monotonic() + _PARAM_TIMEOUT
-                while (remaining := deadline - time.monotonic()) > 0:
+            for msg in retry.answers(w, lambda: self._send(request())):
+                if msg.get_type() == "STATUSTEXT":
+                    # for a refused value the unchanged PARAM_VALUE follows: take it too
                     try:
-                        msg = w.q.get(timeout=remaining)
+                        follow = w.q.get(timeout=0.3)
+                        if follow.get_type() == "PARAM_VALUE":
+                            follow._refusal = msg._text
+                            return follow
                     except queue.Empty:
-                        break
-                    if msg.get_type() == "STATUSTEXT":
-                        # for a refused value the unchanged PARAM_VALUE follows: take it too
-                        try:
-                            follow = w.q.get(timeout=0.2)
-                            if follow.get_type() == "PARAM_VALUE":
-                                follow._refusal = msg._text
-                                return follow
-                        except queue.Empty:
-                            pass
-                        raise RejectedError(f"firmware {self.sysid}: {msg._text}")
-                    if accept is None or accept(msg):
-                        return msg
-                    stray = msg
+                        pass
+                    raise RejectedError(f"firmware {self.sysid}: {msg._text}")
+                if accept is None or accept(msg):
+                    return msg
+                stray = msg
         finally:
             self.link.unexpect(w)
-        if stray is not None:
-            return stray
-        raise LinkError(
-            f"no PARAM_VALUE for {name!r} from firmware {self.sysid} after {_PARAM_RETRIES} "
-            f"tries of {_PARAM_TIMEOUT:g} s"
-        )
+        return stray
 
     def _param_batch(self, requests: Mapping[str, object], what: str,
                      accept: Mapping[str, Callable[[object], bool]] | None = None,
@@ -104,7 +91,7 @@ class ParamClient:
         w = self.link.expect(pred)
         try:
             self.link.send_many(list(requests.values()), self.sysid)
-            deadline = time.monotonic() + _PARAM_TIMEOUT
+            deadline = time.monotonic() + retry.REQUEST.per_try
             while len(got) < len(names) and (remaining := deadline - time.monotonic()) > 0:
                 try:
                     msg = w.q.get(timeout=remaining)
@@ -178,15 +165,26 @@ class ParamClient:
         msg = self._param_exchange(
             name, lambda: enc(self.sysid, wire.FW_COMPID, name.encode(), -1),
             "PARAM_REQUEST_READ")
+        if msg is None:
+            raise LinkError(f"no PARAM_VALUE for {name!r} from firmware {self.sysid} after "
+                            f"{retry.REQUEST.describe()}")
         return self._decode_value(msg)
 
     def param_set(self, name: str, value: float) -> float | int:
         """Set ``name`` to ``value``; returns the value the firmware now holds.
 
+        When every answer to the set is lost, the value is read back before anything
+        is reported: a set that was applied is a success (issue 13: it was reported
+        failed), one that was not is an error saying so, and only when the read gets
+        no answer either is the outcome unknown, and the error says that.
+
         Raises
         ------
         RejectedError
-            The firmware refused (NaN, out of range, unknown name, unsigned): its reason.
+            The firmware refused (NaN, out of range, unknown name, unsigned): its reason;
+            or it holds another value after the set.
+        LinkError
+            No answer to the set nor to the read back: whether it was set is unknown.
         """
         _check_name(name)
         self._learn_types([name])
@@ -198,6 +196,9 @@ class ParamClient:
             name, lambda: enc(self.sysid, wire.FW_COMPID, name.encode(), wire_value, ptype),
             "PARAM_SET",
             accept=lambda m: wire.param_from_wire(m.param_value, m.param_type) == want)
+        if msg is None or (getattr(msg, "_refusal", None) is None
+                           and self._decode_value(msg) != want):
+            msg = self._read_back(name, want, sent=msg is None)
         got = self._decode_value(msg)
         if not (got == want):
             reason = getattr(msg, "_refusal", None)
@@ -206,6 +207,7 @@ class ParamClient:
             raise RejectedError(
                 f"firmware {self.sysid}: PARAM_SET {name}: it holds {got:g}, not {want:g} "
                 f"(set by another ground station meanwhile?)")
+        self.held[name] = got
         return got
 
     def param_get_many(self, names: Iterable[str]) -> dict[str, float | int]:
@@ -261,12 +263,28 @@ class ParamClient:
                 out[name] = self.param_set(name, value)  # one at a time: retries, read-back
                 continue
             out[name] = self._decode_value(got[name])
-            if out[name] != want[name]:
+            if out[name] == want[name]:
+                self.held[name] = out[name]
+            else:
                 refused.append(f"{getattr(got[name], '_refusal', None) or name} "
                                f"(value stays {out[name]:g})")
         if refused:
             raise RejectedError(f"firmware {self.sysid}: " + "; ".join(refused))
         return out
+
+    def _read_back(self, name: str, want: float | int, sent: bool):
+        """The PARAM_VALUE of a read after a set that got no (matching) answer."""
+        enc = self.link.mav.param_request_read_encode
+        msg = self._param_exchange(
+            name, lambda: enc(self.sysid, wire.FW_COMPID, name.encode(), -1),
+            "PARAM_REQUEST_READ")
+        if msg is None:
+            raise LinkError(
+                f"firmware {self.sysid}: PARAM_SET {name} {want:g}: "
+                f"{'no answer' if sent else 'no matching answer'} after "
+                f"{retry.REQUEST.describe()}, nor to reading it back: whether it was set "
+                f"is unknown (read it with gcs params get {name})")
+        return msg
 
     def param_list(self, timeout: float = 10.0) -> dict[str, float | int]:
         """Every parameter, in index order (missing ones re-requested by index)."""

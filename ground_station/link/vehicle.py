@@ -17,6 +17,11 @@ class Vehicle(ParamClient, CommandClient, LogClient):
         self.link = link
         self.sysid = int(sysid)
         self._types: dict[str, int] = {}
+        #: values this client set and the firmware confirmed (a record it asks for
+        #: must be made with them: ground_station.link.logs checks it)
+        self.held: dict[str, float | int] = {}
+        #: record id -> (RUN_EXPERIMENT params as float32, ``held`` then): what it answers
+        self.requests: dict[int, tuple[tuple, dict]] = {}
 
     def __repr__(self) -> str:
         return f"Vehicle(sysid={self.sysid})"

@@ -100,26 +100,30 @@ def main(argv: list[str] | None = None) -> int:
     if args.no_zenoh and not args.mavlink:
         return _error("--no-zenoh needs at least one --mavlink CONN")
     engine_ready = threading.Event()
+
+    def warm() -> None:
+        try:
+            _warmup()
+        except Exception as exc:  # diagnostics only: the first run will say more
+            log(f"engine warm-up failed: {exc!r}")
+        finally:
+            engine_ready.set()
+
     if args.no_warmup:
         engine_ready.set()
+    elif args.clock == "realtime":
+        # a background load would hold the GIL for ~1 s against the first realtime
+        # ticks: realtime trades a slower start for an undisturbed first run. Say so
+        # first: with a cold numba cache the load is a compile of minutes on a loaded
+        # machine, and whoever waits for the ready line must know it is coming
+        print(f"fwsim {args.sysid} loading: the compiled engine first (a cold numba cache "
+              "compiles it)", flush=True)
+        warm()
     else:
         # load the compiled engine (numba cache; a compile when the cache is cold) in the
         # background: the link is up at once, and a RUN_EXPERIMENT that comes early
         # waits as a pending run (IN_PROGRESS 0 %) instead of blocking the loop
-        def warm() -> None:
-            try:
-                _warmup()
-            except Exception as exc:  # diagnostics only: the first run will say more
-                log(f"engine warm-up failed: {exc!r}")
-            finally:
-                engine_ready.set()
-
-        if args.clock == "realtime":
-            # a background load would hold the GIL for ~1 s against the first realtime
-            # ticks: realtime trades a slower start for an undisturbed first run
-            warm()
-        else:
-            threading.Thread(target=warm, name="warmup", daemon=True).start()
+        threading.Thread(target=warm, name="warmup", daemon=True).start()
     node = Node(args.sysid, state, clock=args.clock, key=key, log=log,
                 engine_ready=engine_ready)
     session = None
@@ -148,8 +152,9 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, on_signal)
         signal.signal(signal.SIGINT, on_signal)
     names = ", ".join(t.name for t in links)
-    print(f"fwsim {args.sysid} ready: clock={args.clock} state={state.root} links: {names}",
-          flush=True)
+    engine = "loaded" if engine_ready.is_set() else "loading"
+    print(f"fwsim {args.sysid} ready: clock={args.clock} state={state.root} links: {names} "
+          f"engine={engine}", flush=True)
     try:
         sched.run()
     finally:

@@ -29,6 +29,8 @@ from ground_station.errors import LinkError
 __all__ = ["FwsimHandle", "free_port", "start_fwsim", "spawn_fwsim"]
 
 _READY_TIMEOUT = 60.0  # s: first start may compile the engine (numba cache then loads fast)
+#: s: once a realtime fwsim said it is loading its engine (a cold cache compiles it)
+_LOADING_TIMEOUT = 900.0
 
 
 def free_port() -> int:
@@ -88,6 +90,7 @@ def spawn_fwsim(
     zenoh: bool = True,
     default_discovery: bool = False,
     env: dict | None = None,
+    ready_timeout: float = _READY_TIMEOUT,
 ) -> FwsimHandle:
     """Start fwsim and wait for its ready line (no cleanup: see :func:`start_fwsim`).
 
@@ -95,6 +98,8 @@ def spawn_fwsim(
     ``zenoh=False`` passes ``--no-zenoh`` (give ``--mavlink`` in ``extra_args``);
     ``default_discovery=True`` gives no zenoh endpoint at all (the loopback hub
     discovery, ``$FWSIM_ZENOH_HUB``), and ``endpoint`` is then the hub's.
+    ``ready_timeout`` bounds the wait for the ready line (longer once a realtime
+    fwsim says it is loading its engine).
     """
     from shared.transport import hub_endpoint
 
@@ -120,21 +125,40 @@ def spawn_fwsim(
             args, stdout=subprocess.PIPE, stderr=log, text=True,
             env={**os.environ, **(env or {})},
         )
-    deadline = time.monotonic() + _READY_TIMEOUT
-    line = ""
+    line = _ready_line(proc, log_path, ready_timeout)
+    return FwsimHandle(endpoint, sysid, Path(state_dir), proc, args, line, log_path)
+
+
+def _ready_line(proc: subprocess.Popen, log_path: Path, timeout: float) -> str:
+    """Wait for fwsim's ``fwsim N ready`` line on its stdout (raw reads: a buffered
+    readline after select() could pull that line into a buffer select() never sees).
+
+    A realtime fwsim first says ``fwsim N loading`` and then loads (with a cold numba
+    cache: compiles) its engine before it is ready; from that line on the wait is
+    :data:`_LOADING_TIMEOUT`, not ``timeout``.
+    """
+    fd = proc.stdout.fileno()
+    deadline = time.monotonic() + timeout
+    pending = b""
     while time.monotonic() < deadline:
-        ready, _, _ = select.select([proc.stdout], [], [], 0.1)
+        ready, _, _ = select.select([fd], [], [], 0.1)
         if ready:
-            line = proc.stdout.readline()
-            if " ready" in line:
-                break
+            chunk = os.read(fd, 65536)
+            pending += chunk
+            *lines, pending = pending.split(b"\n")
+            for raw in lines:
+                text = raw.decode(errors="replace").strip()
+                if " ready:" in text:
+                    return text
+                if " loading:" in text:
+                    deadline = max(deadline, time.monotonic() + _LOADING_TIMEOUT)
+            if chunk:
+                continue
         if proc.poll() is not None:
             err = log_path.read_text(errors="replace")[-2000:]
             raise LinkError(f"fwsim exited with {proc.returncode} before ready: {err.strip()}")
-    else:
-        proc.kill()
-        raise LinkError(f"fwsim not ready within {_READY_TIMEOUT:g} s")
-    return FwsimHandle(endpoint, sysid, Path(state_dir), proc, args, line.strip(), log_path)
+    proc.kill()
+    raise LinkError(f"fwsim not ready within {timeout:g} s")
 
 
 @contextlib.contextmanager

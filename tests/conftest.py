@@ -36,13 +36,15 @@ def fwsim_factory(tmp_path) -> Iterator:
 
     def start(sysid: int = 1, clock: str = "lockstep", extra_args=(), signing_key_file=None,
               state_dir=None, zenoh: bool = True, port: int | None = None,
-              default_discovery: bool = False, env: dict | None = None) -> FwsimHandle:
+              default_discovery: bool = False, env: dict | None = None,
+              ready_timeout: float | None = None) -> FwsimHandle:
         if state_dir is None:
             state_dir = tempfile.mkdtemp(prefix=f"fwsim{sysid}-", dir=tmp_path)
             dirs.append(state_dir)
+        more = {} if ready_timeout is None else {"ready_timeout": ready_timeout}
         h = spawn_fwsim(sysid=sysid, state_dir=state_dir, clock=clock, extra_args=extra_args,
                         signing_key_file=signing_key_file, zenoh=zenoh, port=port,
-                        default_discovery=default_discovery, env=env)
+                        default_discovery=default_discovery, env=env, **more)
         handles.append(h)
         return h
 

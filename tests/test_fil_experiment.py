@@ -386,3 +386,22 @@ def test_cold_engine_cache_keeps_the_link_up(fwsim_factory, tmp_path) -> None:
         th.join(timeout=120)
         assert result["rid"] == 1 and progress[0] == 0.0 and progress[-1] == 1.0
         assert v.fetch_record(1).n_samples == 500
+
+
+@pytest.mark.slow
+def test_cold_engine_cache_every_fwsim_prints_its_ready_line(fwsim_factory, tmp_path) -> None:
+    """Issue 13: with a cold numba cache a realtime fwsim compiles its engine before it
+    is ready (for an undisturbed first run), and whoever waited for the ready line gave
+    up first (three at once: none within 60 s). It now says it is loading, and the
+    wait lasts while it does: here a wait of 3 s outlasts a compile of many seconds. A
+    lockstep fwsim is ready at once, its engine still loading."""
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "cold-cache")}
+    rt = fwsim_factory(sysid=30, clock="realtime", env=env, ready_timeout=3.0)
+    assert rt.ready_line.startswith("fwsim 30 ready") and rt.ready_line.endswith(
+        "engine=loaded"), rt.ready_line
+    ls = fwsim_factory(sysid=31, env={"NUMBA_CACHE_DIR": str(tmp_path / "cold-2")},
+                       ready_timeout=30.0)
+    assert ls.ready_line.endswith("engine=loading"), ls.ready_line
+    for fw in (rt, ls):
+        with connect(connect=[fw.endpoint]) as link:
+            assert link.vehicle().param_get("OUST_M") == 2

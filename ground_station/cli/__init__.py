@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import sys
 
 __all__ = ["COMMANDS", "build_parser", "main"]
@@ -58,7 +59,28 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for module in _available_modules().values():
         module.add_parser(sub)
+    _numbers_are_not_options(parser)
     return parser
+
+
+#: what a negative number looks like on the command line, as float() reads it
+_NEGATIVE_NUMBER = re.compile(
+    r"^-(?:(?:\d+\.?\d*|\.\d+)(?:e[+-]?\d+)?|inf(?:inity)?|nan)$", re.IGNORECASE)
+
+
+def _numbers_are_not_options(parser: argparse.ArgumentParser) -> None:
+    """Let ``-1.5e3``, ``-inf`` and ``-1e39`` be values (``gcs params set X -1.5e3``).
+
+    argparse takes a word starting with ``-`` for an option unless it matches its
+    ``-1`` / ``-1.5`` pattern, so exponents and ``-inf`` were refused as unknown
+    options. No gcs option looks like a number, so widening the pattern is safe;
+    it is argparse's own (private) attribute, set on every (sub)parser.
+    """
+    parser._negative_number_matcher = _NEGATIVE_NUMBER
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                _numbers_are_not_options(child)
 
 
 def main(argv: list[str] | None = None) -> int:

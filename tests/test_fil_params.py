@@ -206,3 +206,32 @@ def test_corrupt_store_starts_with_defaults(fwsim_factory, tmp_path) -> None:
     fw = fwsim_factory(sysid=6, state_dir=state)
     with connect(connect=[fw.endpoint]) as link:
         assert link.vehicle().param_get("FOPID_KP") == pytest.approx(175.6, rel=1e-6)
+
+
+@pytest.mark.parametrize("word", ["-1.5e3", "-inf", "-1e39", "-.5", "-2E+2", "-nan"])
+def test_negative_numbers_are_values_not_options(word) -> None:
+    """Issue 13: `gcs params set FOPID_KP -1.5e3` (or -inf, -1e39) was refused as an
+    unknown option by argparse."""
+    from ground_station.cli import build_parser
+
+    args = build_parser().parse_args(["params", "set", "FOPID_KP", word])
+    assert args.pairs == ["FOPID_KP", word]
+
+
+def test_out_of_range_values_reach_the_firmware_or_are_refused_clearly() -> None:
+    """-1.5e3 is parsed as a value and refused by the firmware's range; 1e39 does not
+    fit float32 and is refused with that reason, with no numpy RuntimeWarning
+    (warnings are errors here, so a warning would be a traceback)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONWARNINGS": "error"}
+    gcs = [sys.executable, "-m", "ground_station.cli", "--embedded", "params", "set"]
+    done = subprocess.run([*gcs, "FOPID_KP", "-1.5e3"], capture_output=True, text=True,
+                          timeout=120, env=env)
+    assert done.returncode == 2 and "-1500 out of range [0, 1e+06]" in done.stderr, done.stderr
+    done = subprocess.run([*gcs, "FOPID_KP", "1e39"], capture_output=True, text=True,
+                          timeout=120, env=env)
+    assert done.returncode == 2, done.stderr
+    assert "does not fit the float32" in done.stderr and "Warning" not in done.stderr

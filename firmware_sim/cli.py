@@ -45,6 +45,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-key-file", metavar="FILE",
                    help="MAVLink 2 signing passphrase file (key = SHA-256 of the stripped "
                    "text); state-changing frames must then be signed")
+    p.add_argument("--reset-params", action="store_true",
+                   help="start on the default parameters and store them (a corrupt store "
+                   "is kept aside as params.json.corrupt-<time>; see docs/link.md)")
     p.add_argument("--no-warmup", action="store_true",
                    help="do not compile/load the engine before announcing readiness")
     p.add_argument("--quiet", action="store_true", help="no diagnostics on stderr")
@@ -125,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         # waits as a pending run (IN_PROGRESS 0 %) instead of blocking the loop
         threading.Thread(target=warm, name="warmup", daemon=True).start()
     node = Node(args.sysid, state, clock=args.clock, key=key, log=log,
-                engine_ready=engine_ready)
+                engine_ready=engine_ready, reset_params=args.reset_params)
     session = None
     links = []
     try:

@@ -3,6 +3,8 @@
 Layout::
 
     DIR/params.json          the parameter store {"version": 1, "params": {NAME: value}}
+    DIR/params.json.prev     the previous good generation (what the last save replaced)
+    DIR/params.json.corrupt-<UTC time>   a store found corrupt at start, kept aside
     DIR/records/NNNNNN.rec   one experiment record each (shared.records byte format)
 
 Every write goes to a temporary file in the same directory, is fsync'ed and
@@ -17,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import time
 from pathlib import Path
 
 __all__ = ["atomic_write", "StateDir"]
@@ -54,6 +57,24 @@ def atomic_write(path: Path, data: bytes, *, sync_dir: bool = True) -> None:
         os.close(dfd)
 
 
+def _read_store(path: Path) -> dict[str, float]:
+    """The ``params`` object of a store file ({} if there is no file); ValueError if corrupt."""
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        return {}
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"corrupt parameter store {str(path)!r}: not UTF-8 ({exc})") from exc
+    try:
+        doc = json.loads(text)
+        params = doc["params"]
+        if not isinstance(params, dict):
+            raise TypeError("params is not an object")
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"corrupt parameter store {str(path)!r}: {exc}") from exc
+    return params
+
+
 class StateDir:
     """Parameter store and records of one firmware."""
 
@@ -72,25 +93,79 @@ class StateDir:
     def params_path(self) -> Path:
         return self.root / "params.json"
 
+    @property
+    def previous_path(self) -> Path:
+        """The previous good generation of the store (what the last save replaced)."""
+        return self.root / "params.json.prev"
+
     def load_params(self) -> dict[str, float]:
-        """The saved parameters, or {} if none were saved (a corrupt file raises ValueError)."""
-        try:
-            text = self.params_path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            return {}
-        try:
-            doc = json.loads(text)
-            params = doc["params"]
-            if not isinstance(params, dict):
-                raise TypeError("params is not an object")
-        except (json.JSONDecodeError, KeyError, TypeError) as exc:
-            raise ValueError(f"corrupt parameter store {str(self.params_path)!r}: {exc}") from exc
-        return params
+        """The saved parameters, or {} if none were saved.
+
+        A save interrupted between its two renames (:meth:`save_params`) leaves no
+        ``params.json`` but a previous generation: that one is the last acknowledged
+        store, and is loaded.
+
+        Raises
+        ------
+        ValueError
+            The store is corrupt (not UTF-8 JSON with a ``params`` object); the
+            message says why. :meth:`quarantine_params` then keeps it aside.
+        """
+        path = self.params_path
+        if not path.exists() and self.previous_path.exists():
+            path = self.previous_path
+        return _read_store(path)
+
+    def load_previous(self) -> tuple[dict[str, float], float]:
+        """The previous good generation and its save time (Unix s).
+
+        Raises
+        ------
+        ValueError
+            There is none, or it is corrupt too.
+        """
+        path = self.previous_path
+        if not path.exists():
+            raise ValueError(f"no previous generation of the parameter store ({path.name})")
+        return _read_store(path), path.stat().st_mtime
+
+    def quarantine_params(self) -> Path:
+        """Move a corrupt ``params.json`` aside as ``params.json.corrupt-<UTC time>``.
+
+        It is kept, never overwritten: the next save writes a new store beside it.
+        """
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        aside = self.root / f"params.json.corrupt-{stamp}"
+        n = 1
+        while aside.exists():
+            n += 1
+            aside = self.root / f"params.json.corrupt-{stamp}-{n}"
+        os.replace(self.params_path, aside)
+        return aside
 
     def save_params(self, values: dict[str, float]) -> None:
+        """Write the store atomically, keeping the store it replaces as the previous
+        generation (ArduPilot keeps one too): the new file is written and fsync'ed,
+        the current one renamed to ``params.json.prev``, the new one renamed in. A
+        kill between the renames leaves the previous generation, which
+        :meth:`load_params` takes (the new values were not acknowledged yet)."""
         doc = {"version": 1, "params": values}
-        atomic_write(self.params_path, json.dumps(doc, indent=1, sort_keys=True).encode(),
-                     sync_dir=False)
+        data = json.dumps(doc, indent=1, sort_keys=True).encode()
+        fd, tmp = tempfile.mkstemp(prefix=".params.json.", suffix=".tmp", dir=self.root)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+            if self.params_path.exists():
+                os.replace(self.params_path, self.previous_path)
+            os.replace(tmp, self.params_path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
+            raise
 
     def record_path(self, record_id: int) -> Path:
         return self.records_dir / f"{int(record_id):06d}.rec"

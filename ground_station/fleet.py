@@ -77,6 +77,11 @@ class FleetLane:
         if first:
             self.saved.update(self.vehicle.param_get_many(first))
         if changed:
+            begin = getattr(self.vehicle, "begin_overrides", None)
+            if begin is not None and not getattr(self.vehicle, "overriding", True):
+                # experiment settings are overrides the firmware never stores, and puts
+                # back itself if this ground station dies (firmware_sim/node/overrides.py)
+                begin()
             self.vehicle.param_set_many(changed)
             self._set.update(changed)
 
@@ -94,6 +99,8 @@ class FleetLane:
             A note for each parameter that could not be put back (empty when all were).
         """
         keep = set(keep)
+        if getattr(self.vehicle, "overriding", False):
+            return self._end_overrides(keep)
         back = {n: v for n, v in self.saved.items() if n not in keep}
         try:
             self.vehicle.param_set_many(back)  # the usual case: all put back at once
@@ -121,6 +128,26 @@ class FleetLane:
             del self.saved[name]
             self._set.pop(name, None)  # the next run uploads it again
         return notes
+
+    def _end_overrides(self, keep: set[str]) -> list[str]:
+        """:meth:`restore` of an override session: the firmware puts back every
+        override itself; the names to keep are then set again, stored."""
+        kept = {n: self._set[n] for n in keep if n in self._set}
+        try:
+            self.vehicle.end_overrides()
+        except GcsError as exc:
+            return [f"firmware {self.sysid}: experiment overrides not ended: {exc} (the "
+                    f"firmware reverts them itself once this ground station is silent)"]
+        self.saved.clear()
+        self._set.clear()  # the next run uploads again
+        if not kept:
+            return []
+        try:
+            self.vehicle.param_set_many(kept)
+        except GcsError as exc:
+            return [f"firmware {self.sysid}: {sorted(kept)} not kept: {exc}"]
+        self._set.update(kept)
+        return []
 
     def abort(self) -> None:
         """Stop the experiment running on this firmware, if any (ABORT_EXPERIMENT)."""

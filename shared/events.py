@@ -26,7 +26,7 @@ import re
 from dataclasses import dataclass
 from enum import Enum
 
-__all__ = ["Event", "Kind", "parse", "severity", "text"]
+__all__ = ["CONNECT_NOTICES", "Event", "Kind", "parse", "severity", "text"]
 
 # MAV_SEVERITY values (kept here as numbers: this module imports nothing of pymavlink)
 _CRITICAL, _ERROR, _WARNING, _NOTICE, _INFO = 2, 3, 4, 5, 6
@@ -51,6 +51,8 @@ class Kind(Enum):
     LEAK_CLEARED = "leak_cleared"
     LEAK_BASELINE = "leak_baseline"
     REFUSED = "refused"
+    STORE_CORRUPT = "store_corrupt"
+    OVERRIDES_REVERTED = "overrides_reverted"
 
 
 #: kind -> (template, default MAV_SEVERITY); ``{subject}`` has no spaces
@@ -71,7 +73,13 @@ _FORMATS: dict[Kind, tuple[str, int]] = {
     Kind.LEAK_CLEARED: ("LKM alarm cleared: {detail}", _NOTICE),
     Kind.LEAK_BASELINE: ("LKM {detail}", _INFO),
     Kind.REFUSED: ("refused {subject} {detail}", _WARNING),
+    Kind.STORE_CORRUPT: ("PARAMETER STORE CORRUPT: {detail}", _CRITICAL),
+    Kind.OVERRIDES_REVERTED: ("OVERRIDES REVERTED: {detail}", _WARNING),
 }
+
+#: kinds the firmware repeats to every ground station that connects while they hold
+#: (a corrupt store; experiment overrides it reverted itself), which gcs prints
+CONNECT_NOTICES = frozenset({Kind.STORE_CORRUPT, Kind.OVERRIDES_REVERTED})
 
 
 def _pattern(template: str) -> re.Pattern[str]:

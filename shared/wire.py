@@ -45,6 +45,7 @@ __all__ = [
     "CMD_RUN_EXPERIMENT",
     "CMD_ABORT_EXPERIMENT",
     "CMD_LEAK_MONITOR",
+    "CMD_OVERRIDES",
     "PROFILES",
     "PROFILE_IDS",
     "key_in",
@@ -91,6 +92,8 @@ GCS_COMPID = 190
 CMD_RUN_EXPERIMENT = mavlink.MAV_CMD_USER_1  # 31010
 CMD_ABORT_EXPERIMENT = mavlink.MAV_CMD_USER_2  # 31011
 CMD_LEAK_MONITOR = mavlink.MAV_CMD_USER_3  # 31012
+#: experiment overrides: p1 1 begin (p2 = owner timeout, s), 0 end and revert
+CMD_OVERRIDES = mavlink.MAV_CMD_USER_4  # 31013
 
 #: RUN_EXPERIMENT p1 profile ids (shared conventions)
 PROFILES: dict[int, str] = {
@@ -107,11 +110,12 @@ PROFILE_IDS: dict[str, int] = {name: pid for pid, name in PROFILES.items()}
 #: CTL_MODE values (the firmware's controller; HEARTBEAT custom_mode carries it too)
 CONTROLLER_MODES: dict[int, str] = {0: "FOPID", 1: "QFT", 2: "PID", 3: "open loop"}
 
-#: names of this project's own commands (MAV_CMD_USER_1..3 in pymavlink's table)
+#: names of this project's own commands (MAV_CMD_USER_1..4 in pymavlink's table)
 _OWN_COMMANDS = {
     CMD_RUN_EXPERIMENT: "RUN_EXPERIMENT",
     CMD_ABORT_EXPERIMENT: "ABORT_EXPERIMENT",
     CMD_LEAK_MONITOR: "LEAK_MONITOR",
+    CMD_OVERRIDES: "OVERRIDES",
 }
 
 
@@ -314,12 +318,7 @@ def param_to_wire(value: float | int, param_type: int) -> float:
     the int32's four bytes are reinterpreted as a float32.
     """
     if param_type == mavlink.MAV_PARAM_TYPE_REAL32:
-        v = float(value)
-        if math.isfinite(v) and abs(v) > FLOAT32_MAX:
-            # it would travel as inf and be refused as "not finite": say what is wrong
-            raise ValueError(f"{v:g} does not fit the float32 a REAL32 parameter travels in "
-                             f"(|x| <= {FLOAT32_MAX:g})")
-        return _to_float32(v)
+        return _to_float32(value)
     if param_type == mavlink.MAV_PARAM_TYPE_INT32:
         return _F32.unpack(_I32.pack(int(value)))[0]
     raise ValueError(f"unsupported param_type {param_type}: expected REAL32 (9) or INT32 (6)")

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 import signal
+import subprocess
+import sys
 import threading
 import time
 
@@ -199,13 +201,103 @@ def test_preflight_storage_reset_and_load(link, fwsim_shared) -> None:
     assert v.param_get("FOPID_KD") == 11.0  # each accepted set is stored at once
 
 
-def test_corrupt_store_starts_with_defaults(fwsim_factory, tmp_path) -> None:
+def _corrupt_store(tmp_path, previous: dict | None = None):
     state = tmp_path / "state"
     state.mkdir()
-    (state / "params.json").write_text("{not json")
+    (state / "params.json").write_text('{"version": 1, "params": {"FOPID_KP": 12')  # torn
+    if previous is not None:
+        (state / "params.json.prev").write_text(json.dumps({"version": 1, "params": previous}))
+    return state
+
+
+def _texts(link, sysid: int) -> list[str]:
+    return [t for _, _, t in link.statustexts(sysid)]
+
+
+def test_a_corrupt_store_is_kept_aside_said_loudly_and_never_overwritten(fwsim_factory,
+                                                                          tmp_path) -> None:
+    """Finding 3: fwsim started on defaults with one warning line, and the next accepted
+    set overwrote the corrupt file (defaults plus that change), keeping no copy. Now the
+    file is kept as params.json.corrupt-<time>; every ground-station connect gets a
+    STATUSTEXT and SYS_STATUS a failing health bit; sets and runs are refused (nothing
+    made from defaults passes for the user's settings) until the user chooses."""
+    state = _corrupt_store(tmp_path)
+    fw = fwsim_factory(sysid=6, state_dir=state)
+    aside = list(state.glob("params.json.corrupt-*"))
+    assert len(aside) == 1 and aside[0].read_text().startswith('{"version": 1')
+    assert "parameter store corrupt" in fw.log().lower()
+    for _ in range(2):  # every connect is told
+        with connect(connect=[fw.endpoint]) as link:
+            v = link.vehicle()
+            wait_until(lambda: any(t.startswith("PARAMETER STORE CORRUPT") for t in
+                                   _texts(link, 6)), 10, "the corrupt-store notice")
+            st = next(v.messages(["SYS_STATUS"], timeout=3))
+            bit = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+            assert st.onboard_control_sensors_present & bit
+            assert not st.onboard_control_sensors_health & bit
+            with pytest.raises(RejectedError, match="parameter store corrupt"):
+                v.param_set("FOPID_KP", 100.0)
+            with pytest.raises(RejectedError, match="parameter store corrupt"):
+                v.run_experiment(0, 0.002, 0.2)
+            with pytest.raises(RejectedError, match="no previous generation"):
+                v.params_load()
+    assert not (state / "params.json").exists()  # nothing written over or beside it
+    assert aside[0].read_text().startswith('{"version": 1')
+    # the user's choice: reset (gcs params reset) makes a fresh store, the fault is gone
+    done = subprocess.run([sys.executable, "-m", "ground_station.cli", "--connect",
+                           fw.endpoint, "params", "reset"], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "PARAMETER STORE CORRUPT" in done.stderr  # the gcs command said what it met
+    with connect(connect=[fw.endpoint]) as link:
+        v = link.vehicle()
+        assert v.param_set("FOPID_KP", 100.0) == 100.0
+        st = wait_until(lambda: next((s for s in v.messages(["SYS_STATUS"], timeout=3)
+                                      if s.onboard_control_sensors_health
+                                      & mavlink.MAV_SYS_STATUS_PREARM_CHECK), None), 10,
+                        "the health bit back")
+        assert st
+    assert json.loads((state / "params.json").read_text())["params"]["FOPID_KP"] == 100.0
+    assert aside[0].exists()
+
+
+def test_a_corrupt_store_restores_its_previous_generation_on_request(fwsim_factory,
+                                                                     tmp_path) -> None:
+    """`gcs params load` on a corrupt store restores the previous good generation."""
+    state = _corrupt_store(tmp_path, previous={"FOPID_KP": 120.0, "SIM_KEXT": 160e3})
     fw = fwsim_factory(sysid=6, state_dir=state)
     with connect(connect=[fw.endpoint]) as link:
-        assert link.vehicle().param_get("FOPID_KP") == pytest.approx(175.6, rel=1e-6)
+        v = link.vehicle()
+        assert v.param_get("FOPID_KP") == pytest.approx(175.6, rel=1e-6)  # defaults meanwhile
+        v.params_load()
+        assert v.param_get("FOPID_KP") == 120.0 and v.param_get("SIM_KEXT") == 160e3
+        assert v.param_set("FOPID_KD", 10.0) == 10.0
+    saved = json.loads((state / "params.json").read_text())["params"]
+    assert saved["FOPID_KP"] == 120.0 and saved["FOPID_KD"] == 10.0
+    assert len(list(state.glob("params.json.corrupt-*"))) == 1
+
+
+def test_reset_params_flag_starts_clean_and_keeps_the_corrupt_file(fwsim_factory,
+                                                                   tmp_path) -> None:
+    state = _corrupt_store(tmp_path)
+    fw = fwsim_factory(sysid=6, state_dir=state, extra_args=["--reset-params"])
+    with connect(connect=[fw.endpoint]) as link:
+        v = link.vehicle()
+        assert v.param_set("FOPID_KP", 99.0) == 99.0
+        assert v.run_experiment(0, 0.002, 0.2) == 1
+    assert len(list(state.glob("params.json.corrupt-*"))) == 1
+
+
+def test_one_previous_generation_is_kept(fwsim_factory, tmp_path) -> None:
+    state = tmp_path / "state"
+    fw = fwsim_factory(sysid=6, state_dir=state)
+    with connect(connect=[fw.endpoint]) as link:
+        v = link.vehicle()
+        v.param_set("FOPID_KP", 101.0)
+        v.param_set("FOPID_KP", 102.0)
+    prev = json.loads((state / "params.json.prev").read_text())["params"]
+    assert prev["FOPID_KP"] == 101.0
+    assert json.loads((state / "params.json").read_text())["params"]["FOPID_KP"] == 102.0
 
 
 @pytest.mark.parametrize("word", ["-1.5e3", "-inf", "-1e39", "-.5", "-2E+2", "-nan"])
@@ -234,4 +326,4 @@ def test_out_of_range_values_reach_the_firmware_or_are_refused_clearly() -> None
     done = subprocess.run([*gcs, "FOPID_KP", "1e39"], capture_output=True, text=True,
                           timeout=120, env=env)
     assert done.returncode == 2, done.stderr
-    assert "does not fit the float32" in done.stderr and "Warning" not in done.stderr
+    assert "does not fit in a float32" in done.stderr and "Warning" not in done.stderr

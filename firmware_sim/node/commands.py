@@ -187,6 +187,7 @@ COMMAND_METHODS: dict[int, str] = {
     wire.CMD_RUN_EXPERIMENT: "_cmd_run",
     wire.CMD_ABORT_EXPERIMENT: "_cmd_abort",
     wire.CMD_LEAK_MONITOR: "_cmd_leak_monitor",
+    wire.CMD_OVERRIDES: "_cmd_overrides",
     mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: "_cmd_message_interval",
     mavlink.MAV_CMD_REQUEST_MESSAGE: "_cmd_request_message",
     mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: "_cmd_capabilities",

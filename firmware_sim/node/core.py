@@ -16,6 +16,8 @@ from firmware_sim.node.commands import CommandMemory, CommandProtocol
 from firmware_sim.node.experiments import ExperimentControl, ExperimentRun, _PendingRun
 from firmware_sim.node.inbox import Inbox
 from firmware_sim.node.logs import LogProtocol
+from firmware_sim.node.notices import Notice, Peers
+from firmware_sim.node.overrides import OverrideControl, OverrideSession
 from firmware_sim.node.params_server import ParamProtocol
 from firmware_sim.node.tasks import Task, TaskTable
 from firmware_sim.params import ParamStore
@@ -33,11 +35,13 @@ from shared.transport import Transport
 from shared.wire import mavlink
 
 # SYS_STATUS sensor bits. Present = enabled: only what this firmware has, the valve
-# output and the record store (there is no RC receiver, fence, GPS...). Health is
+# output, the record store and its pre-arm check (the parameter store can be trusted;
+# there is no RC receiver, fence, GPS...). Health is
 # MAVLink's "no fault" flag, so it is set for every bit, present or not, and only a fault
 # clears one: ground stations start from "healthy" and announce a bit that drops
 # (MAVProxy's fence module said "fence breach" for the absent fence's clear bit).
-SYS_STATUS_PRESENT = mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_LOGGING
+SYS_STATUS_PRESENT = (mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_LOGGING
+                      | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
 SYS_STATUS_NO_FAULT = sum(
     bit for bit in mavlink.enums["MAV_SYS_STATUS_SENSOR"]
     if bit < mavlink.MAV_SYS_STATUS_EXTENSION_USED  # a flag for the extended field, not a bit
@@ -54,7 +58,7 @@ class _Streams:
     monitor: bool = True
 
 
-class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
+class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl, OverrideControl):
     """One firmware's protocol state.
 
     Parameters
@@ -69,6 +73,9 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
         Signing key; None = signing off.
     log : callable
         ``log(str)`` for diagnostics on stderr.
+    reset_params : bool
+        Start on the defaults and store them (``fwsim --reset-params``); a corrupt
+        store is still kept aside.
     """
 
     def __init__(
@@ -80,6 +87,7 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
         key: bytes | None = None,
         log: Callable[[str], None] | None = None,
         engine_ready: threading.Event | None = None,
+        reset_params: bool = False,
     ) -> None:
         if clock not in ("lockstep", "realtime"):
             raise ValueError(f"clock must be 'lockstep' or 'realtime', got {clock!r}")
@@ -92,14 +100,15 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
         self.checker = SignatureChecker(key) if key else None
         if key:
             enable_signing(self.mav, key)
-        try:
-            saved = state.load_params()
-        except ValueError as exc:
-            self.log(f"parameter store unreadable, using defaults: {exc}")
-            saved = {}
-        self.params = ParamStore(saved)
-        for msg in self.params.ignored:
-            self.log(f"ignored saved parameter: {msg}")
+        self._now = time.monotonic()
+        #: what every ground station that connects is told (firmware_sim.node.notices)
+        self.notices: dict[Kind, Notice] = {}
+        self.peers = Peers()
+        #: the open experiment-override session (firmware_sim.node.overrides), if any
+        self.overrides: OverrideSession | None = None
+        #: why the parameter store cannot be trusted (None: it can), see _load_store
+        self.store_fault: str | None = None
+        self.params = self._load_store(reset_params)
         self.transports: list[Transport] = []
         self._readers: dict[int, wire.FrameReader] = {}
         self.inbox = Inbox()
@@ -116,6 +125,7 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
             Task("heartbeat", 1.0, lambda now: self._send_heartbeat(), budget_us=500.0),
             Task("sys_status", 1.0, lambda now: self._send_sys_status(), budget_us=500.0),
             Task("failsafe", 0.1, self._check_failsafe, budget_us=200.0),
+            Task("overrides", 0.5, self._check_overrides, budget_us=200.0),
         ])
         self.run: ExperimentRun | None = None
         #: set once the compiled engine is loaded (fwsim loads it in the background):
@@ -144,6 +154,41 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
         self._monitor = None
         self._monitor_base_applied = 0.0
         self._new_monitor()
+
+    def _load_store(self, reset: bool) -> ParamStore:
+        """The parameters at start. A corrupt store is moved aside (never overwritten)
+        and the firmware runs on defaults in a *store fault*: said loudly (log, a
+        notice at every ground-station connect, SYS_STATUS pre-arm health bit) and
+        refusing sets and runs until the user restores the previous generation
+        (PREFLIGHT_STORAGE read: ``gcs params load``) or resets (``gcs params reset``,
+        ``fwsim --reset-params``)."""
+        try:
+            saved = self.state.load_params()
+        except ValueError as exc:
+            aside = self.state.quarantine_params()
+            saved = {}
+            if not reset:
+                has_prev = self.state.previous_path.exists()
+                self.store_fault = (
+                    f"{exc}; kept as {aside.name}, running on defaults; sets and runs refused "
+                    + ("until restored (gcs params load: the previous generation) or reset "
+                       if has_prev else "until reset ")
+                    + "(gcs params reset, or fwsim --reset-params)")
+                self.notices[Kind.STORE_CORRUPT] = Notice(Kind.STORE_CORRUPT, self.store_fault)
+                self.log(events.text(Kind.STORE_CORRUPT, detail=self.store_fault))
+            else:
+                self.log(f"parameter store corrupt, kept as {aside.name}; --reset-params: "
+                         f"defaults")
+        params = ParamStore(None if reset else saved)
+        for msg in params.ignored:
+            self.log(f"ignored saved parameter: {msg}")
+        if reset:
+            self.state.save_params(params.as_dict())
+        return params
+
+    def _clear_store_fault(self) -> None:
+        self.store_fault = None
+        self.notices.pop(Kind.STORE_CORRUPT, None)
 
     # --- transports and output -------------------------------------------------
     def add_transport(self, via: Transport) -> None:
@@ -206,6 +251,7 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
     def service(self, now: float | None = None) -> None:
         """Handle every queued incoming frame, then the slow tasks."""
         now = time.monotonic() if now is None else now
+        self._now = now
         for data, via, sender in self.inbox.take():
             reader = self._readers[id(via)]
             bad_before = reader.bad
@@ -245,6 +291,8 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
     def _send_sys_status(self, to: Transport | None = None) -> None:
         # the failsafe holds the valve at 0 V: the outputs are no longer the controller's
         faults = mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS if self.failsafe else 0
+        if self.store_fault is not None:  # runs are refused: "not ready", as a pre-arm check
+            faults |= mavlink.MAV_SYS_STATUS_PREARM_CHECK
         health = SYS_STATUS_NO_FAULT & ~faults
         errors = (
             self.counters["bad_frames"]
@@ -305,6 +353,7 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
                     self.statustext(refusal_text(verdict, mtype),
                                     mavlink.MAV_SEVERITY_WARNING, via)
                 return
+        self._heard(msg, via, now)
         if msgid in wire.STATE_CHANGING_MSGIDS and self.last_gcs_heartbeat is not None:
             # a command or a set (authenticated, when signing is on) is as good a sign
             # of a live ground station as its heartbeat: a command that arrives just
@@ -314,6 +363,23 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl):
         # every addressed message we handle must be for us or broadcast (0): checked once here
         if handler is not None and self._for_us(getattr(msg, "target_system", 0)):
             handler(msg, via, now)
+
+    def _heard(self, msg, via: Transport, now: float) -> None:
+        """A frame from a ground station: its override session lives on; a connect is
+        told the notices that hold (firmware_sim.node.notices)."""
+        if msg.get_srcSystem() == self.sysid:
+            return
+        sender = self.sender
+        if self.overrides is not None and sender == self.overrides.owner:
+            self.overrides.last_heard = now
+        key = sender if sender is not None else (id(via), msg.get_srcSystem(),
+                                                 msg.get_srcComponent())
+        if self.peers.heard(key, now):
+            for kind, notice in list(self.notices.items()):
+                if notice.until is not None and now > notice.until:
+                    del self.notices[kind]
+                    continue
+                self.event(kind, detail=notice.detail, to=via)
 
     def _on_heartbeat(self, msg, via: Transport, now: float) -> None:
         if msg.get_srcSystem() == self.sysid or msg.type != mavlink.MAV_TYPE_GCS:

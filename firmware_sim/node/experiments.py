@@ -61,6 +61,10 @@ class ExperimentControl:
         if self.failsafe:
             self._deny(command, "failsafe active (no GCS heartbeat)", via, target)
             return
+        if self.store_fault is not None:
+            # a run on the defaults would pass for one on the user's settings
+            self._deny(command, f"parameter store corrupt: {self.store_fault}", via, target)
+            return
         try:
             run_args(p)
         except ValueError as exc:
@@ -113,6 +117,7 @@ class ExperimentControl:
         # the request this record answers, so a client can check it got its own:
         # the seven params as they arrived (float32) and the sender's link identity
         meta["request"] = {"params": [float(x) for x in p], "sender": key.sender}
+        meta["overrides"] = sorted(self.overrides.stored) if self.overrides else []
         self._new_monitor()
         self.run = ExperimentRun(record_id, Experiment(setup), meta, key, via, time.monotonic(),
                                  stream=RecordStream(COLUMNS))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -55,10 +56,16 @@ class ParamProtocol:
             return
         spec = TABLE[index]
         value = _incoming_param_value(msg.param_value, spec.mav_type)
+        if self.store_fault is not None:
+            # the defaults must not be stored over the user's (kept aside) settings
+            self.event(Kind.PARAM_REJECTED, name, f"parameter store corrupt: "
+                       f"{self.store_fault}", mavlink.MAV_SEVERITY_ERROR, to=via)
+            self._send_param(index, via)
+            return
         try:
             old = self.params.get(name)
             new = self.params.set(name, value)
-            if new != old:
+            if new != old and not self._override_set(name, old):
                 self.state.save_params(self.params.as_dict())
         except ParamError as exc:
             reason = str(exc).removeprefix(f"{name}: ")
@@ -75,17 +82,27 @@ class ParamProtocol:
             self._deny(command, "busy: experiment running", via, target,
                        mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
             return
+        if self.overrides is not None and action in (0, 1, 2):
+            # it would store the overrides, or replace them under their owner
+            self._deny(command, f"experiment overrides of {self.overrides.owner} open "
+                       f"(it ends them, or they end when it is gone)", via, target,
+                       mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
+            return
         try:
             if action == 0:
-                self.params = ParamStore(self.state.load_params())
-                text = "parameters loaded from store"
+                text = self._storage_read()
             elif action == 1:
+                if self.store_fault is not None:
+                    self._deny(command, f"parameter store corrupt: {self.store_fault}", via,
+                               target)
+                    return
                 self.state.save_params(self.params.as_dict())
                 text = "parameters saved"
             elif action == 2:
                 self.params = ParamStore()
                 self.state.save_params(self.params.as_dict())
                 text = "parameters reset to defaults"
+                self._clear_store_fault()
             else:
                 self._deny(command, f"p1 must be 0 read, 1 write or 2 reset, got {p[0]:g}", via,
                            target)
@@ -97,6 +114,18 @@ class ParamProtocol:
         self.event(Kind.STORAGE, detail=text, to=via)
         self._final_ack(command, mavlink.MAV_RESULT_ACCEPTED, via, target)
 
+    def _storage_read(self) -> str:
+        """PREFLIGHT_STORAGE read: the store; with a store fault, its previous generation,
+        which then becomes the store (ValueError when there is none)."""
+        if self.store_fault is None:
+            self.params = ParamStore(self.state.load_params())
+            return "parameters loaded from store"
+        values, saved_at = self.state.load_previous()
+        self.params = ParamStore(values)
+        self.state.save_params(self.params.as_dict())
+        self._clear_store_fault()
+        when = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(saved_at))
+        return f"parameters restored from the previous generation (saved {when})"
 
 
 def _incoming_param_value(wire_value: float, mav_type: int) -> float:

@@ -188,6 +188,10 @@ def open_link(args: argparse.Namespace, *, embedded_args: tuple[str, ...] = ()) 
             timeout=float(_opt(args, "timeout")),
         )
         stack.callback(link.close)
+        # what the firmware tells every ground station that connects (a corrupt store,
+        # experiment overrides it reverted itself) is said, whatever the command
+        link.on_notice = lambda src, text: print(f"gcs: firmware {src}: {text}",
+                                                 file=sys.stderr, flush=True)
         link.default_sysid = sysid
         link.clock = _opt(args, "clock")
         yield link

@@ -14,6 +14,10 @@ from shared.events import Kind
 from shared.signing import is_refusal
 from shared.wire import mavlink
 
+_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
+#: s of silence after which the firmware reverts this client's experiment overrides: a
+#: 1 Hz heartbeat losing 30 % of its datagrams misses 15 in a row with p = 1.4e-8
+OVERRIDE_TIMEOUT_S = 15.0
 _ACK_TIMEOUT = 1.0  # s before a command is resent (with confirmation + 1)
 _IDLE_TIMEOUT = 10.0  # s without any progress from the firmware during a long operation
 
@@ -58,9 +62,9 @@ class CommandClient:
         if len(p) != 7:
             raise GcsError(f"COMMAND_LONG takes at most 7 params, got {len(params)}")
         for i, x in enumerate(p, 1):
-            if math.isfinite(x) and abs(x) > wire.FLOAT32_MAX:
-                raise GcsError(f"COMMAND_LONG param {i} = {x:g} does not fit the float32 it "
-                               f"travels in (|x| <= {wire.FLOAT32_MAX:g})")
+            if math.isfinite(x) and not math.isfinite(wire.param_to_wire(x, _REAL32)):
+                raise GcsError(f"COMMAND_LONG param {i}: {x:g} does not fit in a float32 "
+                               f"(|x| <= {wire.FLOAT32_MAX:g}), the type it travels in")
 
         def pred(m) -> bool:
             if not self._from_me(m):
@@ -231,6 +235,23 @@ class CommandClient:
         if why is not None:
             raise LinkError(f"firmware {self.sysid}: record {rec.id} is not the one asked "
                             f"for: {why}")
+
+    def begin_overrides(self, timeout: float = OVERRIDE_TIMEOUT_S) -> None:
+        """OVERRIDES begin (MAV_CMD_USER_4, p1 = 1): this client's parameter sets from
+        now on are experiment settings the firmware never stores
+        (``firmware_sim/node/overrides.py``). If this client goes silent for
+        ``timeout`` s (killed, cut off), the firmware puts the stored values back
+        itself and tells the next ground station that connects."""
+        self.command(wire.CMD_OVERRIDES, 1, timeout)
+        self.overriding = True
+
+    def end_overrides(self) -> None:
+        """OVERRIDES end (p1 = 0): the live values go back to the stored ones."""
+        self.command(wire.CMD_OVERRIDES, 0)
+        self.overriding = False
+        for name in self._overridden:  # the firmware holds the stored values again
+            self.held.pop(name, None)
+        self._overridden.clear()
 
     def abort(self) -> None:
         """ABORT_EXPERIMENT (MAV_CMD_USER_2): the running experiment ends FAILED."""

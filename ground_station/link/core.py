@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from ground_station.errors import GcsError, LinkError
+from shared import events, wire
 from shared import transport as _transport
-from shared import wire
 from shared.signing import enable_signing, load_key_file, signing_timestamp
 from shared.wire import mavlink
 
@@ -91,6 +91,11 @@ class Link:
         )
         self._texts = wire.StatusTextJoiner()
         self.counters = collections.Counter()
+        #: (sysid, text) of every connect notice heard (a corrupt store, reverted
+        #: experiment overrides: shared.events.CONNECT_NOTICES), in arrival order
+        self.notices: list[tuple[int, str]] = []
+        #: called as ``on_notice(sysid, text)`` for each new one (gcs prints them)
+        self.on_notice: Callable[[int, str], None] | None = None
         self._closed = threading.Event()
         self.heartbeat_enabled = heartbeat
         #: sysid that :meth:`vehicle` picks when called without one (``--sysid``)
@@ -131,6 +136,7 @@ class Link:
                 return
             msg._text = text
             self._statustext[src].append((time.monotonic(), msg.severity, text))
+            self._notice(src, text)
         with self._lock:
             waiters = list(self._waiters)
             subs = list(self._subscribers)
@@ -147,6 +153,20 @@ class Link:
                 except Exception:
                     self.counters["subscriber_errors"] += 1
 
+
+    def _notice(self, src: int, text: str) -> None:
+        """Keep a connect notice (shared.events.CONNECT_NOTICES), once per text, and hand
+        it to :attr:`on_notice`: a corrupt store, overrides the firmware reverted."""
+        event = events.parse(text)
+        if event is None or event.kind not in events.CONNECT_NOTICES \
+                or (src, text) in self.notices:
+            return
+        self.notices.append((src, text))
+        if self.on_notice is not None:
+            try:
+                self.on_notice(src, text)
+            except Exception:  # a callback must not kill the receive thread
+                self.counters["subscriber_errors"] += 1
 
     def send(self, msg, sysid: int | None = None) -> None:
         """Pack and send one message (to firmware ``sysid``, or every known one)."""

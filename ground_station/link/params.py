@@ -144,6 +144,10 @@ class ParamClient:
             wire_value = wire.param_to_wire(value, ptype)
         except (TypeError, ValueError, OverflowError, struct.error) as exc:
             raise RejectedError(f"{name}: cannot encode {value!r} as its type: {exc}") from exc
+        if math.isfinite(value) and not math.isfinite(wire_value):
+            # it would travel as inf and be refused as "not finite": say what is wrong
+            raise RejectedError(f"{name}: {value:g} does not fit in a float32 "
+                                f"(|x| <= {wire.FLOAT32_MAX:g}), the type it travels in")
         if ptype == mavlink.MAV_PARAM_TYPE_INT32 and isinstance(value, float) and (
             not math.isfinite(value) or value != round(value)
         ):
@@ -207,8 +211,14 @@ class ParamClient:
             raise RejectedError(
                 f"firmware {self.sysid}: PARAM_SET {name}: it holds {got:g}, not {want:g} "
                 f"(set by another ground station meanwhile?)")
-        self.held[name] = got
+        self._confirmed(name, got)
         return got
+
+    def _confirmed(self, name: str, value: float | int) -> None:
+        """A set the firmware confirmed: records asked for from now on must show it."""
+        self.held[name] = value
+        if self.overriding:
+            self._overridden.add(name)
 
     def param_get_many(self, names: Iterable[str]) -> dict[str, float | int]:
         """Current values of ``names``, read all at once (see the module docstring).
@@ -264,7 +274,7 @@ class ParamClient:
                 continue
             out[name] = self._decode_value(got[name])
             if out[name] == want[name]:
-                self.held[name] = out[name]
+                self._confirmed(name, out[name])
             else:
                 refused.append(f"{getattr(got[name], '_refusal', None) or name} "
                                f"(value stays {out[name]:g})")

@@ -22,6 +22,9 @@ class Vehicle(ParamClient, CommandClient, LogClient):
         self.held: dict[str, float | int] = {}
         #: record id -> (RUN_EXPERIMENT params as float32, ``held`` then): what it answers
         self.requests: dict[int, tuple[tuple, dict]] = {}
+        #: an experiment-override session is open (begin_overrides), and the names set in it
+        self.overriding = False
+        self._overridden: set[str] = set()
 
     def __repr__(self) -> str:
         return f"Vehicle(sysid={self.sysid})"

@@ -73,7 +73,9 @@ def test_live_screen_of_two_firmware_and_its_replay_is_the_same(fwsim_factory, t
         v2 = link.vehicle(2)
         rid = v2.run_experiment(0, 0.005, 1.0)
         rec = v2.fetch_record(rid)
-        wait_until(lambda: all(model.vehicles[s].health.latency_s is not None for s in (1, 2))
+        wait_until(lambda: all(s in model.vehicles
+                               and model.vehicles[s].health.latency_s is not None
+                               for s in (1, 2))
                    and model.vehicles[2].exp_state == "done"
                    and model.vehicles[2].samples == rec.n_samples, 15,
                    "pings answered and the run's last batch")

@@ -208,15 +208,20 @@ def _run_design(runner: ExperimentRunner, s: DesignSettings,
 
     mode_results = st.run("per-mode IFT", len(mode_esyn),
                           lambda tick: runner.map(mode_ift, mode_esyn, lambda i, r: tick()))
-    modes = [{"esyn": 0.0, "alpha_s": s.alpha_s, "rho": base.rho, "J": base.J,
-              "iterations": len(base.iterations), "runs": base.runs,
-              "stop_reason": base.stop_reason}]
+    def mode_row(e: float, alpha_s: float, res: Any) -> dict[str, Any]:
+        # how the search ended against the guard: refusals, and the margin slack left
+        refused = sum(1 for t in res.trials if t.note.startswith("refused (no experiment)")
+                      and "not in [" not in t.note)
+        return {"esyn": e, "alpha_s": alpha_s, "rho": res.rho, "J": res.J,
+                "iterations": len(res.iterations), "runs": res.runs,
+                "stop_reason": res.stop_reason, "guard_refusals": refused,
+                "guard_slack_db": guard.slack(res.rho)}
+
+    modes = [mode_row(0.0, s.alpha_s, base)]
     for e, res in zip(mode_esyn, mode_results, strict=True):
         if isinstance(res, ExperimentAborted):
             raise GcsError(f"per-mode IFT at {e} % aborted at its start: {res}")
-        modes.append({"esyn": e, "alpha_s": betas[e], "rho": res.rho, "J": res.J,
-                      "iterations": len(res.iterations), "runs": res.runs,
-                      "stop_reason": res.stop_reason})
+        modes.append(mode_row(e, betas[e], res))
 
     # 5. FTC: max of each (eq. 6.8), checked healthy, backed off only if it fails
     designs = [m["rho"] for m in modes]

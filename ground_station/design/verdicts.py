@@ -98,11 +98,15 @@ def _mode_rows(d: dict[str, Any], th: dict[str, Any]) -> list[dict[str, str]]:
     both = min(ki_t, lam_t)
     ftc, base = d["ftc"]["rho"], modes[0]["rho"]
     sel = d["ftc"]["selection"]
+    on_edge = sum(1 for m in modes if m.get("guard_slack_db") is not None
+                  and m["guard_slack_db"] < 0.5)
     rows = [
         _row("a higher alpha_s (= beta) gives higher Ki and lambda", "6.3, Table 6.3",
              _by_trend(both) if max(ki_t, lam_t) > 0.2 else NO,
              f"ours Ki {_fmt(rho[:, 1])} (rank corr. {ki_t:.2f}), lambda {_fmt(rho[:, 3])} "
-             f"({lam_t:.2f}); thesis Ki {_fmt(t63[1:, 1])}, lambda {_fmt(t63[1:, 3])}"),
+             f"({lam_t:.2f}); {on_edge} of {len(modes)} designs end on the stability guard's "
+             f"margin (< 0.5 dB left); thesis Ki {_fmt(t63[1:, 1])}, lambda "
+             f"{_fmt(t63[1:, 3])}"),
         _row("a higher alpha_s gives lower Kp and Kd", "6.3, Table 6.3",
              _by_trend(min(-kp_t, -kd_t)) if max(-kp_t, -kd_t) > 0.2 else NO,
              f"ours Kp {_fmt(rho[:, 0])} ({kp_t:.2f}), Kd {_fmt(rho[:, 2])} ({kd_t:.2f}); "

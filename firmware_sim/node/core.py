@@ -116,6 +116,8 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl, Overr
         #: link identity of the frame being handled (shared.transport.Transport: sender)
         self.sender: str | None = None
         self._out: dict[int, list[bytes]] = {}
+        #: PARAM_SETs applied, not yet stored nor answered (ParamProtocol.commit_params)
+        self._unsaved: list[tuple] = []
         #: something queued answers a request (sent ``to`` a transport), not a broadcast
         self.reply_pending = False
         self.streams = _Streams()
@@ -264,6 +266,7 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl, Overr
                     self.counters["bad_frames"] += 1
                     self.log(f"error handling {msg.get_type()}: {exc!r}")
             self.counters["bad_frames"] += reader.bad - bad_before
+        self.commit_params()  # the pass's PARAM_SETs: one store write, then their answers
         self.sender = None
         if self.inbox.pending:
             self.wakeup.set()  # the budget ran out: the loop comes straight back
@@ -338,6 +341,8 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl, Overr
 
     def _handle_frame(self, frame: bytes, msg, via: Transport, now: float) -> None:
         mtype = msg.get_type()
+        if mtype != "PARAM_SET":
+            self.commit_params()  # whatever comes next sees the sets stored and answered
         msgid = wire.frame_msgid(frame)
         if self.checker is not None and msgid in wire.STATE_CHANGING_MSGIDS:
             verdict = self.checker.check(frame)

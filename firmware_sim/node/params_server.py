@@ -1,4 +1,11 @@
-"""The parameter protocol and the parameter store commands."""
+"""The parameter protocol and the parameter store commands.
+
+Accepted PARAM_SETs are answered once they are stored, as ever, but the sets handled
+together (one service pass of the loop, e.g. a ground station's batch in one payload)
+share one store write: :meth:`ParamProtocol.commit_params` writes the store once (one
+fsync instead of one per value) and then sends their PARAM_VALUEs. The loop commits
+before it handles anything that is not a PARAM_SET, and at the end of each pass.
+"""
 
 from __future__ import annotations
 
@@ -58,23 +65,47 @@ class ParamProtocol:
         value = _incoming_param_value(msg.param_value, spec.mav_type)
         if self.store_fault is not None:
             # the defaults must not be stored over the user's (kept aside) settings
+            self.commit_params()
             self.event(Kind.PARAM_REJECTED, name, f"parameter store corrupt: "
                        f"{self.store_fault}", mavlink.MAV_SEVERITY_ERROR, to=via)
             self._send_param(index, via)
             return
+        old = self.params.get(name)
         try:
-            old = self.params.get(name)
             new = self.params.set(name, value)
-            if new != old and not self._override_set(name, old):
-                self.state.save_params(self.params.as_dict())
         except ParamError as exc:
+            self.commit_params()  # answers in the order the sets came
             reason = str(exc).removeprefix(f"{name}: ")
             self.event(Kind.PARAM_REJECTED, name, reason, to=via)
-        except OSError as exc:
-            self.params.set(name, old)
-            self.event(Kind.PARAM_REJECTED, name, f"store write failed ({exc.strerror})",
-                       mavlink.MAV_SEVERITY_ERROR, to=via)
-        self._send_param(index, via)
+            self._send_param(index, via)
+            return
+        # stored (unless an override), then answered, by commit_params with the pass's others
+        store = new != old and not self._override_set(name, old)
+        self._unsaved.append((name, old, index, via, store))
+
+    def commit_params(self) -> None:
+        """Store the sets accepted since the last commit (one write), then answer each.
+
+        A failed write puts every one of them back and answers each with its reason
+        and the unchanged value.
+        """
+        pending, self._unsaved = self._unsaved, []
+        if not pending:
+            return
+        if any(changed for *_, changed in pending):
+            try:
+                self.state.save_params(self.params.as_dict())
+            except OSError as exc:
+                for name, old, _, _via, changed in reversed(pending):
+                    if changed:
+                        self.params.set(name, old)
+                for name, _, _, via, changed in pending:
+                    if changed:
+                        self.event(Kind.PARAM_REJECTED, name,
+                                   f"store write failed ({exc.strerror})",
+                                   mavlink.MAV_SEVERITY_ERROR, to=via)
+        for _, _, index, via, _ in pending:
+            self._send_param(index, via)
 
     def _cmd_storage(self, command, p, via, target) -> None:
         action = int(p[0]) if math.isfinite(p[0]) else -1

@@ -67,7 +67,6 @@ def _render(data: dict[str, Any]) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run IFT on one firmware."""
     from ground_station.cli import common
-    from ground_station.cli.design import _vehicles
     from ground_station.controller_params import gain_params
     from ground_station.design.blas import single_threaded_blas
     from ground_station.design.design_stages import identify, stability_guard
@@ -90,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise GcsError(str(exc)) from None
     with common.open_link(args) as link:
-        vehicle = _vehicles(link, args)[0]
+        vehicle = common.fleet_vehicles(link, args)[0]  # --sysid's, else the lowest id
         runner = ExperimentRunner([vehicle], args.state)
         model = FopidModel(float(vehicle.param_get("OUST_WB")),
                            float(vehicle.param_get("OUST_WH")),

@@ -3,7 +3,8 @@
 Not the thesis's method (that is ``gcs design``): a Nelder-Mead search, in-process,
 directly on the verification criterion -- the largest excursion past the step
 responses of T_L and T_U (eqs. 6.9, 6.10; allowance 2 % of the step + one count) over
-a healthy 10 mm step and 13 L/min leaks on 10 and 25 mm steps at 160 kN/m, with the
+a healthy 10 mm step and the verification's large leak (13 L/min on the 25 mm step, 8.2 on
+the 10 mm step: one needle-valve opening) on 10 and 25 mm steps at 160 kN/m, with the
 thesis's prefilter (eq. 6.18) -- under the same stability guard as the design
 (identified G2 model: stable, GM >= 6 dB, PM >= 30 deg). It starts from the thesis's
 FTC (eq. 6.8). It shows whether the claim "holds 13 L/min inside the bounds" is
@@ -48,7 +49,12 @@ def main(argv: list[str] | None = None) -> int:
         ExperimentSpec,
         InProcessLane,
     )
-    from ground_station.design.verification import SPRING_K, THESIS_FTC, leak_ki_for
+    from ground_station.design.verification import (
+        LEAK_REFERENCE_STEP,
+        SPRING_K,
+        THESIS_FTC,
+        leak_ki_for,
+    )
 
     single_threaded_blas()
     lane = InProcessLane()
@@ -70,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
         for amp, flow in ((0.010, 0.0), (0.010, 13.0), (0.025, 13.0)):
             spec = ExperimentSpec(profile=PROFILE_STEP, amplitude=amp, duration=4.0,
                                   gains=tuple(float(x) for x in rho),
-                                  leak_ki=leak_ki_for(flow, amp), prefilter=THESIS_PREFILTER,
+                                  leak_ki=leak_ki_for(flow, LEAK_REFERENCE_STEP),
+                                  prefilter=THESIS_PREFILTER,
                                   params=(("SIM_KEXT", SPRING_K),))
             runs += 1
             try:

@@ -13,10 +13,16 @@ Every run pushes against the 160 kN/m spring (SIM_KEXT), as the thesis's 6.5 doe
   controller the caller names (e.g. the derivative-free designs' FTC).
 * Appendix A (Figs. A.1-A.4): ``ftc`` and ``c65`` without prefilter, no and large
   leakage, 10 and 20 mm steps (``prefilter`` column "none").
-* Leakage levels are flows, as the thesis reports them (its needle valve at fixed
-  openings gave ~1, ~7 and up to ~13 L/min): K_i of each run is the flow at the
-  profile's steady load, ``Q = K_i sqrt(dP)`` with ``dP = K_ext |A_step| / A_piston``
-  (turbulent orifice, the plant's law). ``leak_lpm`` is the flow measured in the
+* Leakage levels are needle-valve openings, as on the thesis's rig (6.5: the valve
+  opened a quarter, a half, three quarters): one K_i per level for every profile, so
+  the flow follows each profile's load. Each K_i is set by the flow it gives on the
+  largest step, 25 mm against the spring (:data:`LEAK_FLOWS_LPM` at
+  :data:`LEAK_REFERENCE_STEP`), ``Q = K_i sqrt(dP)`` with ``dP = K_ext |A_step| /
+  A_piston`` (turbulent orifice, the plant's law). The thesis's figures agree with
+  this reading: the large leak reached ~13 L/min on the steps (Fig. 6.9b), ~7 L/min on
+  the alternating steps (Fig. 6.7b), 11.2-11.3 L/min on the 20 mm steps of appendix A
+  and "greater than 10 L/min" on Fig. 6.10's 20 mm step; here the large level gives
+  13 / 8.2 / 11.6 / 11.6 L/min on those. ``leak_lpm`` is the flow measured in the
   record (largest |Q_leak|).
 
 Each record is scored by :func:`ground_station.metrics.segment_metrics` against the
@@ -47,6 +53,7 @@ from ground_station.design.runner import (
     ExperimentSpec,
 )
 from ground_station.metrics import ENCODER_RESOLUTION_M, segment_metrics
+from shared import thesis
 
 __all__ = [
     "LEAK_FLOWS_LPM",
@@ -61,16 +68,19 @@ __all__ = [
     "summary",
 ]
 
-#: leakage level -> flow (L/min) at the profile's steady load (thesis 6.5)
+#: leakage level -> flow (L/min) its needle-valve opening gives on the largest step
+#: (thesis 6.5, Fig. 6.9b: up to ~13 L/min); smaller profiles leak less through it
 LEAK_FLOWS_LPM: dict[str, float] = {"none": 0.0, "small": 1.0, "medium": 7.0, "large": 13.0}
+#: the step (m) on which each level's flow is set: the largest of the matrix
+LEAK_REFERENCE_STEP = 0.025
 #: the spring of every verification run (thesis 6.5), N/m
 SPRING_K = 160e3
 #: piston annulus area of the reference plant (firmware_sim/plant/default.toml), m^2
 PISTON_AREA = 6.334e-4
-#: thesis QFT prefilter (plant-params.md)
-QFT_PREFILTER = Prefilter(23.0, (13.0,), (7.5, 40.0))
+#: thesis eq. 4.2, the QFT design's prefilter
+QFT_PREFILTER = Prefilter(*thesis.PREFILTER_QFT)
 #: thesis eq. 6.8
-THESIS_FTC = (175.6, 1161.4, 169.4, 0.859, 0.168)
+THESIS_FTC = thesis.FTC
 
 
 def leak_ki_for(flow_lpm: float, amplitude: float, spring_k: float = SPRING_K,
@@ -147,12 +157,12 @@ def verification_cases(
     for name, (mode, gains, pf) in ctl.items():
         for pname, pid, amp, dur in _profiles(quick):
             for leak, flow in leaks.items():
-                ki = leak_ki_for(flow, amp)
+                ki = leak_ki_for(flow, LEAK_REFERENCE_STEP)
                 cases.append(VerificationCase(name, leak, ki, pname, "designed",
                                               _spec(mode, gains, pf, pid, amp, dur, ki, seed)))
         # Fig. 6.10: a 20 mm step while the leak rises from none to large
         amp, dur = 0.020, (4.0 if quick else 8.0)
-        ki = leak_ki_for(LEAK_FLOWS_LPM["large"], amp)
+        ki = leak_ki_for(LEAK_FLOWS_LPM["large"], LEAK_REFERENCE_STEP)
         ramp = (("SIM_LEAK_T0", 0.15 * dur), ("SIM_LEAK_RAMP", 0.6 * dur))
         cases.append(VerificationCase(name, "ramp", ki, "step_20mm", "designed",
                                       _spec(mode, gains, pf, PROFILE_STEP, amp, dur, ki, seed,
@@ -162,7 +172,7 @@ def verification_cases(
         for name in ("ftc", "c65"):
             for pname, amp in (("step_10mm", 0.010), ("step_20mm", 0.020)):
                 for leak in ("none", "large"):
-                    ki = leak_ki_for(LEAK_FLOWS_LPM[leak], amp)
+                    ki = leak_ki_for(LEAK_FLOWS_LPM[leak], LEAK_REFERENCE_STEP)
                     cases.append(VerificationCase(
                         name, leak, ki, pname, "none",
                         _spec(0, ctl[name][1], None, PROFILE_STEP, amp, 4.0, ki, seed)))

@@ -19,6 +19,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -170,16 +171,26 @@ def start_fwsim(
     extra_args: Sequence[str] = (),
     signing_key_file: str | None = None,
 ) -> Iterator[FwsimHandle]:
-    """Context manager: a private fwsim for the duration of the block."""
+    """Context manager: a private fwsim for the duration of the block.
+
+    Leaving the block asks the fwsim to stop and returns at once: a (non-daemon)
+    thread waits for the process to exit (0.4 s: zenoh's close, the interpreter's)
+    and removes the temporary state dir, while the caller goes on (writes its
+    report, prints); the interpreter waits for that thread before it exits.
+    """
     tmp = None
     if state_dir is None:
         tmp = tempfile.mkdtemp(prefix=f"fwsim{sysid}-")
         state_dir = tmp
     handle = spawn_fwsim(sysid=sysid, state_dir=state_dir, clock=clock,
                          extra_args=extra_args, signing_key_file=signing_key_file)
-    try:
-        yield handle
-    finally:
+    def stop() -> None:
         handle.stop()
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
+
+    try:
+        yield handle
+    finally:
+        handle.process.terminate()  # asked now; waited for beside the caller's next steps
+        threading.Thread(target=stop, name=f"fwsim{sysid}-stop").start()

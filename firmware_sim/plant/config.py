@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -206,16 +207,29 @@ def load_plant_config(path: str | Path | None = None, **overrides: Any) -> Plant
     ValueError
         On an unknown key (the message lists the valid ones) or an invalid value.
     """
-    with open(DEFAULT_TOML, "rb") as fh:
-        values = _flatten(tomllib.load(fh))
+    values = _read_toml(DEFAULT_TOML)
     if path is not None and Path(path) != DEFAULT_TOML:
-        with open(path, "rb") as fh:
-            values.update(_check_keys(_flatten(tomllib.load(fh)), f"file {path}"))
+        values.update(_check_keys(_read_toml(path), f"file {path}"))
     values.update(_check_keys(overrides, "overrides"))
     missing = {f.name for f in fields(PlantConfig)} - set(values)
     if missing:
         raise ValueError(f"plant config: missing keys {sorted(missing)}")
     return PlantConfig(**values)
+
+
+#: parsed TOML files by (path, mtime, size): every experiment's setup reads the reference
+#: set, and parsing it took ~4 ms of each (a design runs ~200 experiments)
+_TOML_CACHE: dict[tuple[str, int, int], dict[str, Any]] = {}
+
+
+def _read_toml(path: str | Path) -> dict[str, Any]:
+    """A TOML file's flattened values (a fresh copy; parsed again when the file changes)."""
+    st = os.stat(path)
+    key = (str(Path(path).resolve()), st.st_mtime_ns, st.st_size)
+    if key not in _TOML_CACHE:
+        with open(path, "rb") as fh:
+            _TOML_CACHE[key] = _flatten(tomllib.load(fh))
+    return dict(_TOML_CACHE[key])
 
 
 def _check_keys(values: dict[str, Any], where: str) -> dict[str, Any]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import threading
 import time
 from typing import Any
 
@@ -124,25 +125,44 @@ def render(data: dict[str, Any]) -> None:
         con.print(f"report: {data['report']}")
 
 
+def _load_design_modules() -> None:
+    """Import the design's modules (scipy, matplotlib, numba kernels: ~1.7 s of start-up)."""
+    import importlib
+
+    for name in ("ground_station.design.pipeline", "ground_station.design.design_report",
+                 "ground_station.design.runner", "ground_station.design.lti"):
+        try:
+            importlib.import_module(name)
+        except Exception:  # the caller's own import says what is wrong
+            return
+
+
 def execute(args: argparse.Namespace) -> dict[str, Any]:
     """Open the link, run the design, write the report; return the JSON dict."""
     from pathlib import Path
 
     from ground_station.cli import common
-    from ground_station.design.blas import single_threaded_blas
-    from ground_station.design.design_report import write_report
-    from ground_station.design.pipeline import run_design
-    from ground_station.design.runner import ExperimentRunner
 
-    single_threaded_blas()  # small matrices: BLAS threads only cost (see design/blas.py)
-    settings = settings_from_args(args)
-    state = Path(args.state) if args.state else Path(args.out) / "state"
+    # the design's modules load while the link opens and an --embedded firmware starts
+    # (0.5 s to ready, then 0.4 s loading its engine): the two overlap on the two cores
+    loader = threading.Thread(target=_load_design_modules, name="design-imports", daemon=True)
+    loader.start()
     with common.open_link(args) as link:
+        loader.join()
+        from ground_station.design.blas import single_threaded_blas
+        from ground_station.design.pipeline import run_design
+        from ground_station.design.runner import ExperimentRunner
+
+        single_threaded_blas()  # small matrices: BLAS threads only cost (see design/blas.py)
+        settings = settings_from_args(args)
+        state = Path(args.state) if args.state else Path(args.out) / "state"
         runner = ExperimentRunner(common.fleet_vehicles(link, args), state)
         # progress on stderr (silent under --json, so stdout stays one JSON object)
         with common.progress(args) as bar:
             data, extra = run_design(runner, settings, progress=bar)
     if not args.no_report:
+        from ground_station.design.design_report import write_report
+
         t0 = time.perf_counter()
         data["report"] = str(write_report(data, extra, args.out))
         data["timings"]["report_s"] = time.perf_counter() - t0  # figures and Markdown

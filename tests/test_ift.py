@@ -236,3 +236,19 @@ def test_the_supervisor_guards_every_experiment(lane):
     s = IftSettings(duration=1.0, params=(("SUP_ERR_MAX", 0.003),))
     with pytest.raises(ExperimentAborted, match="abort"):
         run_ift(lane, RHO0, s)
+
+
+def test_overlapped_ift_searches_give_the_same_results_as_one_at_a_time():
+    """ExperimentRunner.map(overlap=2): two searches share the firmware, each experiment
+    on whichever lane is free; every search ends exactly where it does alone."""
+    from ground_station.design.runner import ExperimentRunner
+
+    settings = [IftSettings(max_runs=6, esyn=e, **SHORT) for e in (0.0, 20.0, 40.0)]
+
+    def search(lane, s):
+        res = run_ift(lane, RHO0, s)
+        return res.rho, res.J, [it.J for it in res.iterations]
+
+    alone = ExperimentRunner([], lanes=[InProcessLane()]).map(search, settings)
+    shared = ExperimentRunner([], lanes=[InProcessLane()]).map(search, settings, overlap=2)
+    assert shared == alone

@@ -207,7 +207,8 @@ def _run_design(runner: ExperimentRunner, s: DesignSettings,
         return run_ift(lane, s.rho0, mode_sets[e], model, guard)
 
     mode_results = st.run("per-mode IFT", len(mode_esyn),
-                          lambda tick: runner.map(mode_ift, mode_esyn, lambda i, r: tick()))
+                          lambda tick: runner.map(mode_ift, mode_esyn, lambda i, r: tick(),
+                                                  overlap=2))  # gradients beside experiments
     def mode_row(e: float, alpha_s: float, res: Any) -> dict[str, Any]:
         # how the search ended against the guard: refusals, and the margin slack left
         refused = sum(1 for t in res.trials if t.note.startswith("refused (no experiment)")

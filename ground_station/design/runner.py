@@ -382,14 +382,50 @@ class ExperimentRunner:
         """
         return self.map(lambda lane, s: lane.run(s), list(specs), on_done)
 
-    def map(self, fn, items: Sequence[Any], on_done=None) -> list[Any]:
+    def map(self, fn, items: Sequence[Any], on_done=None, overlap: int = 1) -> list[Any]:
         """Apply ``fn(lane, item)`` to every item over the lanes, results in order.
 
         :class:`ExperimentAborted` is returned in the item's slot; a firmware that
         stops answering is dropped and its item rerun on another; other errors
         propagate (:meth:`ground_station.fleet.Fleet.map`).
+
+        ``overlap`` > 1 runs ``overlap`` items per firmware at once, each experiment
+        on whichever firmware is free (:class:`_SharedLane`): while one item computes
+        (an IFT gradient, here), another's experiment runs on the firmware. For items
+        that compute between their experiments; each item's results are the same
+        (an experiment's record depends on its spec only, lockstep).
         """
-        return self.fleet.map(fn, items, expected=(ExperimentAborted,), on_done=on_done)
+        if overlap <= 1:
+            return self.fleet.map(fn, items, expected=(ExperimentAborted,), on_done=on_done)
+        shared = Fleet([_SharedLane(self, i) for i in range(int(overlap) * self.parallel)])
+        return shared.map(fn, items, expected=(ExperimentAborted,), on_done=on_done)
+
+
+class _SharedLane:
+    """A worker's lane that runs each experiment on whichever firmware is free.
+
+    Parameters set, restored and aborted are the real lanes' (the runner's); a run
+    leases one of them for just that experiment (:meth:`ExperimentRunner.run`).
+    """
+
+    def __init__(self, runner: ExperimentRunner, index: int) -> None:
+        self.runner = runner
+        self.name = f"shared worker {index}"
+
+    def run(self, spec: ExperimentSpec, progress=None) -> ExperimentResult:
+        """Run ``spec`` on a free firmware (its real lane uploads what it needs)."""
+        return self.runner.run(spec, progress)
+
+    def set_params(self, values: dict[str, float]) -> None:
+        """Nothing here: each experiment's lane uploads its own parameters."""
+
+    def restore(self, keep: Iterable[str] = ()) -> list[str]:
+        """Nothing here: the runner's lanes put back what they set."""
+        return []
+
+    def abort(self) -> None:
+        """Stop what runs on every firmware (the real lanes)."""
+        self.runner.abort()
 
 
 class InProcessLane:

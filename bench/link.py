@@ -151,7 +151,9 @@ def bench_fleet(n_fw: int, seconds: float) -> dict:
 
         def on_batch(m) -> None:
             dec = wire.unpack_samples(m)
-            if dec is not None:
+            # the experiments' samples only: a realtime fwsim streams its operation's
+            # samples too (array_id 0) before and after the run
+            if dec is not None and m.array_id != 0:
                 with lock:
                     counts[m.get_srcSystem()] += len(dec[0])
 

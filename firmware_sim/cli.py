@@ -41,7 +41,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="parameter store and records (default $XDG_STATE_HOME/fwsim/sysN)")
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: simulated time as fast as the CPU allows (default); "
-                   "realtime: 1 kHz on the wall clock")
+                   "realtime: 1 kHz on the wall clock, the loop running all the time (an "
+                   "operation reference, OPS_*, between experiments)")
+    p.add_argument("--loop", choices=("compiled", "python"), default="compiled",
+                   help="realtime only: compiled (default: the tick in compiled code on its "
+                   "own thread, docs/link.md) or python (the older loop pacing compiled "
+                   "chunks from Python, experiments only; kept for bench/realtime.py)")
+    p.add_argument("--rt-priority", type=int, default=50, metavar="N",
+                   help="SCHED_FIFO priority 1..99 of the compiled realtime loop's thread, "
+                   "if the system grants it (0: normal scheduling; default 50)")
+    p.add_argument("--rt-spin-us", type=float, default=0.0, metavar="US",
+                   help="microseconds before each tick the compiled loop reads the clock "
+                   "instead of sleeping (0..999; default 0: sleep only, no CPU burnt)")
     p.add_argument("--signing-key-file", metavar="FILE",
                    help="MAVLink 2 signing passphrase file (key = SHA-256 of the stripped "
                    "text); state-changing frames must then be signed")
@@ -67,6 +78,50 @@ def _warmup() -> None:
     exp.monitor_windows()
 
 
+def _warm_engine(ready: threading.Event, log, background: bool) -> None:
+    """Load the compiled engine (numba cache; a compile when the cache is cold).
+
+    In the background for lockstep: the link is up at once, and a RUN_EXPERIMENT that
+    comes early waits as a pending run (IN_PROGRESS 0 %) instead of blocking the loop.
+    ``--loop python`` loads it first: a background load would hold the GIL for ~1 s
+    against its first realtime ticks.
+    """
+    def warm() -> None:
+        try:
+            _warmup()
+        except Exception as exc:  # diagnostics only: the first run will say more
+            log(f"engine warm-up failed: {exc!r}")
+        finally:
+            ready.set()
+
+    if background:
+        threading.Thread(target=warm, name="warmup", daemon=True).start()
+    else:
+        warm()
+
+
+def _start_loop(node, args, log) -> str | None:
+    """Load the compiled realtime loop (a compile when the numba cache is cold) and start it.
+
+    Before the firmware says it is ready, as a realtime firmware is not ready without
+    its loop (and ``spawn_fwsim`` allows a first start its compile time). Returns why
+    it could not start, or None.
+    """
+    from firmware_sim.rt.loop import RealtimeLoop
+
+    try:
+        loop = RealtimeLoop(node.params.as_dict(), priority=args.rt_priority,
+                            spin_us=args.rt_spin_us)
+        loop.start()
+    except Exception as exc:  # a realtime firmware without its loop does not start
+        return f"the realtime loop did not start: {exc!r}"
+    # t0: tick k is due at t0 + k ms on CLOCK_MONOTONIC (a bench on this machine times
+    # the telemetry's latency against it)
+    log(f"realtime loop running: {loop.policy}, t0 {loop.t0_ns} ns")
+    node.loop_started(loop)
+    return None
+
+
 def _error(text: str) -> int:
     """Say why fwsim cannot start; the exit status of a usage error."""
     print(f"fwsim: error: {text}", file=sys.stderr)
@@ -90,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     if not 1 <= args.sysid <= 250:
         return _error(f"--sysid must be in 1..250, got {args.sysid}")
     from firmware_sim.node import Node
-    from firmware_sim.scheduler import Scheduler
+    from firmware_sim.scheduler import make_scheduler
     from firmware_sim.storage import StateDir
     from shared import transport
     from shared.signing import load_key_file
@@ -102,31 +157,25 @@ def main(argv: list[str] | None = None) -> int:
         return _error(str(exc))
     if args.no_zenoh and not args.mavlink:
         return _error("--no-zenoh needs at least one --mavlink CONN")
+    if not 0 <= args.rt_priority <= 99:
+        return _error(f"--rt-priority must be 0 (normal) or 1..99, got {args.rt_priority}")
+    if not 0 <= args.rt_spin_us < 1000:
+        return _error(f"--rt-spin-us must be in [0, 1000) us, got {args.rt_spin_us}")
+    compiled = args.clock == "realtime" and args.loop == "compiled"
     engine_ready = threading.Event()
-
-    def warm() -> None:
-        try:
-            _warmup()
-        except Exception as exc:  # diagnostics only: the first run will say more
-            log(f"engine warm-up failed: {exc!r}")
-        finally:
-            engine_ready.set()
-
-    if args.no_warmup:
+    if (args.clock == "realtime" and not args.no_warmup) or compiled:
+        # the realtime firmware loads its compiled code before it is ready (--loop python:
+        # a background load would hold the GIL for ~1 s against its first ticks; the
+        # compiled loop: it is not ready without its loop). Say so first: with a cold
+        # numba cache the load is a compile of minutes on a loaded machine, and whoever
+        # waits for the ready line must know it is coming
+        what = "the realtime loop" if compiled else "the compiled engine"
+        print(f"fwsim {args.sysid} loading: {what} first (a cold numba cache compiles it)",
+              flush=True)
+    if args.no_warmup and not compiled:
         engine_ready.set()
-    elif args.clock == "realtime":
-        # a background load would hold the GIL for ~1 s against the first realtime
-        # ticks: realtime trades a slower start for an undisturbed first run. Say so
-        # first: with a cold numba cache the load is a compile of minutes on a loaded
-        # machine, and whoever waits for the ready line must know it is coming
-        print(f"fwsim {args.sysid} loading: the compiled engine first (a cold numba cache "
-              "compiles it)", flush=True)
-        warm()
-    else:
-        # load the compiled engine (numba cache; a compile when the cache is cold) in the
-        # background: the link is up at once, and a RUN_EXPERIMENT that comes early
-        # waits as a pending run (IN_PROGRESS 0 %) instead of blocking the loop
-        threading.Thread(target=warm, name="warmup", daemon=True).start()
+    elif not compiled:
+        _warm_engine(engine_ready, log, background=args.clock == "lockstep")
     node = Node(args.sysid, state, clock=args.clock, key=key, log=log,
                 engine_ready=engine_ready, reset_params=args.reset_params)
     session = None
@@ -146,7 +195,12 @@ def main(argv: list[str] | None = None) -> int:
         return code
     for t in links:
         node.add_transport(t)
-    sched = Scheduler(node, args.clock)
+    sched = make_scheduler(node, args.clock, args.loop)
+    if compiled:
+        failed = _start_loop(node, args, log)
+        if failed:
+            _close(links, session)
+            return _error(failed)
 
     def on_signal(signum, frame):  # noqa: ARG001
         sched.stop()
@@ -155,15 +209,17 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, on_signal)
         signal.signal(signal.SIGINT, on_signal)
     names = ", ".join(t.name for t in links)
-    engine = "loaded" if engine_ready.is_set() else "loading"
-    print(f"fwsim {args.sysid} ready: clock={args.clock} state={state.root} links: {names} "
-          f"engine={engine}", flush=True)
+    loop_name = f" loop={args.loop}" if args.clock == "realtime" else ""
+    engine = "loaded" if engine_ready.is_set() or compiled else "loading"
+    print(f"fwsim {args.sysid} ready: clock={args.clock}{loop_name} state={state.root} "
+          f"links: {names} engine={engine}", flush=True)
     try:
         sched.run()
     finally:
-        if args.clock == "realtime" and sched.jitter.ticks:
-            s = sched.jitter.summary()
-            log("realtime: " + " ".join(f"{k}={v:.1f}" for k, v in s.items()))
+        node.stop_loop()
+        summary = sched.summary()
+        if summary:
+            log("realtime: " + " ".join(f"{k}={v:.1f}" for k, v in summary.items()))
         _close(links, session)
     return 0
 

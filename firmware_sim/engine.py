@@ -39,40 +39,33 @@ import numpy as np
 from numba import njit
 
 from firmware_sim.control.controllers import MODE_OPEN, MODES, build_controller, build_prefilter
-from firmware_sim.control.fixedpoint import (
-    POS_SCALE,
-    SAT,
-    VOLT_SCALE,
-    Realization,
-    apply_gain,
-    fl_restore,
-    fl_step,
-    fx_restore,
-    fx_step,
-    quantize_gain,
-    sat_add,
-)
+from firmware_sim.control.fixedpoint import POS_SCALE, VOLT_SCALE, Realization, quantize_gain
 from firmware_sim.leak_monitor import monitor_init, monitor_rms, monitor_step
 from firmware_sim.plant import (
     TICK,
     config_array,
     initial_state,
-    leak_flow_lpm,
     leak_schedule,
     load_plant_config,
     load_schedule,
     plant_tick,
 )
-from firmware_sim.plant.config import (
-    P_ENCODER_RES,
-    P_HALF_STROKE,
-    P_NOISE_P,
-    P_U_MAX,
-    PlantConfig,
-)
-from firmware_sim.plant.model import N_STATES, P_1, P_2, X_P
-from firmware_sim.plant.sensors import encoder_count, pressure_noise_draws, pressure_reading
+from firmware_sim.plant.config import P_ENCODER_RES, P_HALF_STROKE, P_U_MAX, PlantConfig
+from firmware_sim.plant.model import N_STATES, X_P
+from firmware_sim.plant.sensors import pressure_noise_draws
 from firmware_sim.references import reference as make_reference
+from firmware_sim.tick import (
+    ABORT_END_STOP,
+    ABORT_ERROR,
+    ABORT_NONE,
+    ABORT_SATURATION,
+    ABORT_UNDERRUN,
+    ABORT_USER,
+    control_fixed,
+    control_float,
+    sense,
+    supervise,
+)
 from shared.records import RECORD_COLUMNS
 
 __all__ = [
@@ -88,13 +81,15 @@ __all__ = [
     "ABORT_SATURATION",
     "ABORT_END_STOP",
     "ABORT_USER",
+    "ABORT_UNDERRUN",
+    "RecordColumns",
+    "describe_abort",
 ]
 
 #: Record columns, in order: the record format's own tuple (the kernel's C_* rows follow it).
 COLUMNS = RECORD_COLUMNS
 C_T, C_R, C_RF, C_Y, C_ER, C_ES, C_EC, C_U, C_P1, C_P2, C_Q = range(len(COLUMNS))
 
-ABORT_NONE, ABORT_ERROR, ABORT_SATURATION, ABORT_END_STOP, ABORT_USER = range(5)
 # status vector of the kernel
 S_TICK, S_ABORT, S_SATRUN, S_NWIN = range(4)
 #: The longest experiment accepted, s (bounds the record memory: 11 x 8 B x 1 kHz).
@@ -123,6 +118,11 @@ class Envelope:
             raise ValueError(f"envelope err_max: expected > 0 m, got {self.err_max!r}")
         if not (math.isfinite(self.sat_max) and self.sat_max > 0):
             raise ValueError(f"envelope sat_max: expected > 0 s, got {self.sat_max!r}")
+
+    @property
+    def sat_max_ticks(self) -> int:
+        """``sat_max`` in whole ticks (the supervisor counts ticks)."""
+        return int(round(self.sat_max / TICK))
 
 
 @dataclass
@@ -207,17 +207,6 @@ def _per_tick(a, name: str, n: int | None) -> np.ndarray:
     return arr
 
 
-@njit(cache=True)
-def _to_fx(v, scale):
-    """Engineering value -> integer format, rounded and clamped to the rails."""
-    q = v * scale
-    if q >= SAT:
-        return SAT
-    if q <= -SAT:
-        return -SAT
-    return np.int64(np.round(q))
-
-
 @njit(cache=True, nogil=True)
 def _run(k_end, ref, leak, load, noise, p, n_sub, x,
          csec, cbr, cst, cbk, csec_f, cbr_f, cst_f, cbk_f,
@@ -225,51 +214,25 @@ def _run(k_end, ref, leak, load, noise, p, n_sub, x,
          es_m, es_e, es_f, open_loop, use_float,
          mon, mon_on, win_tick, win_rms, status, err_max, sat_max_ticks, cols):
     """Run ticks ``status[S_TICK] .. k_end - 1`` (see module docstring); returns ticks run."""
-    res = p[P_ENCODER_RES]
-    res_fx = np.int64(np.round(res * POS_SCALE))
+    res_fx = np.int64(np.round(p[P_ENCODER_RES] * POS_SCALE))
     half = p[P_HALF_STROKE]
-    std = p[P_NOISE_P]
     umax = p[P_U_MAX]
     umax_fx = np.int64(np.round(umax * VOLT_SCALE))
     k0 = status[S_TICK]
     k = k0
     while k < k_end:
         # 1. sensors at t = k T
-        count = encoder_count(x[X_P], res)
-        y = count * res
-        p1 = pressure_reading(x[P_1], std, noise[k, 0])
-        p2 = pressure_reading(x[P_2], std, noise[k, 1])
-        q = leak_flow_lpm(x, leak[k], p)
+        count, y, p1, p2, q = sense(x, leak[k], noise[k, 0], noise[k, 1], p)
         r = ref[k]
         # 2.-3. control
         if use_float:
-            rf = fl_step(psec_f, pbr, pbr_f, pst_f, pbk_f, r * 1e6) * 1e-6
-            er = rf - y
-            es = es_f * rf
-            ec = er + es
-            cin = r * 1e6 if open_loop else ec * 1e6
-            u = fl_step(csec_f, cbr, cbr_f, cst_f, cbk_f, cin)
-            sat = abs(u) > umax
-            if sat and not open_loop and (u > 0.0) == (ec > 0.0) and ec != 0.0:
-                fl_restore(cbr, cst_f, cbk_f)
-            u = min(max(u, -umax), umax)
+            rf, er, es, ec, u, sat = control_float(
+                r, y, umax, csec_f, cbr, cbr_f, cst_f, cbk_f, psec_f, pbr, pbr_f, pst_f,
+                pbk_f, es_f, open_loop)
         else:
-            r_fx = _to_fx(r, POS_SCALE)
-            rf_fx = fx_step(psec, pbr, pst, pbk, r_fx)
-            y_fx = np.int64(count) * res_fx
-            er_fx = sat_add(rf_fx, -y_fx)
-            es_fx = apply_gain(es_m, es_e, rf_fx)
-            ec_fx = sat_add(er_fx, es_fx)
-            u_fx = fx_step(csec, cbr, cst, cbk, r_fx if open_loop else ec_fx)
-            sat = u_fx > umax_fx or u_fx < -umax_fx
-            if sat and not open_loop and (u_fx > 0) == (ec_fx > 0) and ec_fx != 0:
-                fx_restore(cbr, cst, cbk)
-            u_fx = min(max(u_fx, -umax_fx), umax_fx)
-            rf = rf_fx / POS_SCALE
-            er = er_fx / POS_SCALE
-            es = es_fx / POS_SCALE
-            ec = ec_fx / POS_SCALE
-            u = u_fx / VOLT_SCALE
+            rf, er, es, ec, u, sat = control_fixed(
+                r, count, res_fx, umax_fx, csec, cbr, cst, cbk, psec, pbr, pst, pbk,
+                es_m, es_e, open_loop)
         cols[C_T, k] = k * 1e-3
         cols[C_R, k] = r
         cols[C_RF, k] = rf
@@ -293,23 +256,72 @@ def _run(k_end, ref, leak, load, noise, p, n_sub, x,
                     status[S_NWIN] = nw + 1
         # 6. supervisor
         k += 1
-        if sat:
-            status[S_SATRUN] += 1
-        else:
-            status[S_SATRUN] = 0
-        if not open_loop and abs(er) > err_max:
-            status[S_ABORT] = ABORT_ERROR
-        elif status[S_SATRUN] > sat_max_ticks:
-            status[S_ABORT] = ABORT_SATURATION
-        elif abs(x[X_P]) >= half:
-            status[S_ABORT] = ABORT_END_STOP
-        if status[S_ABORT] != ABORT_NONE:
+        code, status[S_SATRUN] = supervise(sat, status[S_SATRUN], er, x[X_P], half,
+                                           open_loop, err_max, sat_max_ticks)
+        if code != ABORT_NONE:
+            status[S_ABORT] = code
             break
     status[S_TICK] = k
     return k - k0
 
 
-class Experiment:
+def describe_abort(code: int, k: int, e_r: float, x_p: float, envelope: Envelope,
+                   half_stroke: float) -> str:
+    """Why and when the supervisor stopped an experiment at tick ``k`` ("" for none).
+
+    ``e_r`` is that tick's error and ``x_p`` the piston position after it (m).
+    """
+    t = k * TICK
+    if code == ABORT_ERROR:
+        return (f"error envelope: |e_r| = {abs(e_r) * 1e3:.3f} mm > err_max "
+                f"{envelope.err_max * 1e3:.3f} mm at t = {t:.3f} s")
+    if code == ABORT_SATURATION:
+        return (f"valve saturated continuously for more than sat_max = {envelope.sat_max:g} s "
+                f"at t = {t:.3f} s")
+    if code == ABORT_END_STOP:
+        return (f"end stop: piston at {x_p * 1e3:.2f} mm reached the stroke limit "
+                f"+-{half_stroke * 1e3:.1f} mm at t = {t:.3f} s")
+    if code == ABORT_UNDERRUN:
+        return (f"realtime loop ran out of the experiment's inputs at t = {t:.3f} s "
+                "(the firmware's Python side fell behind)")
+    return ""
+
+
+class RecordColumns:
+    """The record of an experiment in progress: ``_cols`` (column x tick), ``tick`` rows run.
+
+    Shared by :class:`Experiment` and the realtime loop's
+    :class:`firmware_sim.rt.experiment.LoopExperiment`.
+    """
+
+    _cols: np.ndarray
+    tick: int
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Record columns (float64 copies) truncated to the ticks run."""
+        k = self.tick
+        return {name: self._cols[i, :k].copy() for i, name in enumerate(COLUMNS)}
+
+    def rows(self, lo: int, hi: int, names=None) -> dict[str, np.ndarray]:
+        """Read-only views of record rows ``lo:hi`` (clipped to the ticks run).
+
+        For streaming telemetry: no copy, so a batch costs its own length only.
+        ``names`` selects columns (default all, in :data:`COLUMNS` order).
+        """
+        k = self.tick
+        lo, hi = max(0, min(int(lo), k)), max(0, min(int(hi), k))
+        wanted = COLUMNS if names is None else tuple(names)
+        out = {}
+        for name in wanted:
+            if name not in COLUMNS:
+                raise ValueError(f"rows: unknown column {name!r}; columns are {COLUMNS}")
+            view = self._cols[COLUMNS.index(name), lo:hi]
+            view.flags.writeable = False
+            out[name] = view
+        return out
+
+
+class Experiment(RecordColumns):
     """One experiment in progress, advanced in chunks of compiled ticks.
 
     Parameters
@@ -342,7 +354,7 @@ class Experiment:
         self._win_rms = np.zeros(cap, dtype=np.float64)
         self._status = np.zeros(4, dtype=np.int64)
         self._cols = np.zeros((len(COLUMNS), n), dtype=np.float64)
-        self._sat_ticks = int(round(setup.envelope.sat_max / TICK))
+        self._sat_ticks = setup.envelope.sat_max_ticks
         self._abort_detail = ""
 
     # -- running -------------------------------------------------------------
@@ -373,20 +385,8 @@ class Experiment:
 
     def _describe_abort(self) -> str:
         k = self.tick - 1
-        t = k * TICK
-        code = int(self._status[S_ABORT])
-        env = self.setup.envelope
-        if code == ABORT_ERROR:
-            e = self._cols[C_ER, k]
-            return (f"error envelope: |e_r| = {abs(e) * 1e3:.3f} mm > err_max "
-                    f"{env.err_max * 1e3:.3f} mm at t = {t:.3f} s")
-        if code == ABORT_SATURATION:
-            return (f"valve saturated continuously for more than sat_max = {env.sat_max:g} s "
-                    f"at t = {t:.3f} s")
-        if code == ABORT_END_STOP:
-            return (f"end stop: piston at {self._x[X_P] * 1e3:.2f} mm reached the stroke limit "
-                    f"+-{self.setup.plant[P_HALF_STROKE] * 1e3:.1f} mm at t = {t:.3f} s")
-        return ""
+        return describe_abort(self.abort_code, k, self._cols[C_ER, k], self._x[X_P],
+                              self.setup.envelope, self.setup.plant[P_HALF_STROKE])
 
     # -- state ---------------------------------------------------------------
     @property
@@ -428,29 +428,6 @@ class Experiment:
     def plant_state(self) -> np.ndarray:
         """Current plant state (a copy)."""
         return self._x.copy()
-
-    def columns(self) -> dict[str, np.ndarray]:
-        """Record columns (float64 copies) truncated to the ticks run."""
-        k = self.tick
-        return {name: self._cols[i, :k].copy() for i, name in enumerate(COLUMNS)}
-
-    def rows(self, lo: int, hi: int, names=None) -> dict[str, np.ndarray]:
-        """Read-only views of record rows ``lo:hi`` (clipped to the ticks run).
-
-        For streaming telemetry: no copy, so a batch costs its own length only.
-        ``names`` selects columns (default all, in :data:`COLUMNS` order).
-        """
-        k = self.tick
-        lo, hi = max(0, min(int(lo), k)), max(0, min(int(hi), k))
-        wanted = COLUMNS if names is None else tuple(names)
-        out = {}
-        for name in wanted:
-            if name not in COLUMNS:
-                raise ValueError(f"rows: unknown column {name!r}; columns are {COLUMNS}")
-            view = self._cols[COLUMNS.index(name), lo:hi]
-            view.flags.writeable = False
-            out[name] = view
-        return out
 
     def monitor_windows(self, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """(tick indices, d4 RMS) of the monitor windows completed so far, from window ``start``.

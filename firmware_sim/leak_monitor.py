@@ -60,7 +60,9 @@ __all__ = [
     "LeakMonitor",
     "MonitorEvent",
     "monitor_init",
+    "monitor_restart",
     "monitor_rms",
+    "monitor_size",
     "monitor_run",
     "monitor_step",
     "monitor_window_count",
@@ -121,8 +123,7 @@ def monitor_init(level: int = 4, window: int = 1000, hop: int = 0) -> np.ndarray
         raise ValueError(f"hop must be 0 (non-overlapping) or 1..window={window}, got {hop}")
     hop_eff = window if hop == 0 else hop
     cap = window // 2**level + 2
-    size = _HDR + level * _LVL_STRIDE + 2 * cap
-    state = np.zeros(size, dtype=np.float64)
+    state = np.zeros(monitor_size(level, window), dtype=np.float64)
     state[_LEVEL] = level
     state[_WINDOW] = window
     state[_HOP] = hop_eff
@@ -131,7 +132,27 @@ def monitor_init(level: int = 4, window: int = 1000, hop: int = 0) -> np.ndarray
     return state
 
 
-@nb.njit(cache=True, fastmath=False, boundscheck=False)
+def monitor_size(level: int, window: int) -> int:
+    """Length of the state vector :func:`monitor_init` makes for ``level`` and ``window``."""
+    return _HDR + int(level) * _LVL_STRIDE + 2 * (int(window) // 2 ** int(level) + 2)
+
+
+@nb.njit(cache=True, nogil=True)
+def monitor_restart(state: np.ndarray) -> None:
+    """Start a monitor over, in place: as :func:`monitor_init` made it, settings kept.
+
+    The realtime loop restarts its operation monitor when an experiment hands the
+    loop back, so windows count from that tick (compiled, allocates nothing).
+    """
+    state[_N] = 0.0
+    state[_RMS] = 0.0
+    state[_NWIN] = 0.0
+    state[_RCOUNT] = 0.0
+    end = _HDR + int(state[_LEVEL]) * _LVL_STRIDE + 2 * int(state[_CAP])
+    state[_HDR:end] = 0.0  # (a state kept in a longer buffer: only its own part)
+
+
+@nb.njit(cache=True, fastmath=False, boundscheck=False, nogil=True)
 def monitor_step(state: np.ndarray, x: float) -> int:
     """Feed one sample of ``e_r`` (metres); return 1 when a window just completed.
 
@@ -189,7 +210,7 @@ def monitor_step(state: np.ndarray, x: float) -> int:
     return 1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def monitor_rms(state: np.ndarray) -> float:
     """RMS of the level-``level`` detail over the last completed window (0 before one)."""
     return state[_RMS]

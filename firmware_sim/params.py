@@ -103,6 +103,11 @@ TABLE: tuple[ParamSpec, ...] = (
     _p("SIM_LOAD_AMP", "f", 6000.0, -1e6, 1e6, "N", "load force amplitude"),
     _p("SIM_LOAD_FREQ", "f", 1.0, 0, 1e3, "Hz", "sine load frequency"),
     _p("SIM_LOAD_T0", "f", 1.0, 0, 1e5, "s", "load onset time"),
+    _p("OPS_PROFILE", "i", 0, 0, 4, "", "realtime operation between experiments: 0 holds the "
+       "present position; 1 alternating step, 2 random step, 3 sine, 4 variable step, "
+       "one period of it repeated"),
+    _p("OPS_AMP", "f", 0.005, -0.3, 0.3, "m", "operation reference amplitude (open loop: V)"),
+    _p("OPS_PERIOD", "f", 2.0, 0.1, 60.0, "s", "period of the operation reference"),
 )
 
 BY_NAME: dict[str, int] = {spec.name: i for i, spec in enumerate(TABLE)}
@@ -192,7 +197,9 @@ def markdown_table() -> str:
         "Generated from `firmware_sim/params.py` (`python -m firmware_sim.params > "
         "docs/parameters.md`); do not edit by hand.",
         "Types: `f` REAL32, `i` INT32 (sent bytewise in PARAM_VALUE/PARAM_SET).",
-        "Gains and plant settings take effect at the next experiment start.",
+        "Gains and plant settings take effect at the next experiment start; with "
+        "`--clock realtime` they also take effect at the next tick of the operation that runs "
+        "between experiments (SIM_* as faults injected from that tick on: docs/link.md).",
         "",
         "| index | name | type | default | range | units | description |",
         "|---|---|---|---|---|---|---|",

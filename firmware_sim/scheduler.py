@@ -1,25 +1,33 @@
-"""The firmware's loop: the 1 kHz tick in compiled chunks, the link and slow tasks between.
+"""The firmware's Python loop: the link and the slow tasks, beside the 1 kHz tick.
 
-Two clocks (``--clock``):
+Three schedulers, one per ``fwsim --clock / --loop``:
 
-``lockstep`` (default)
-    Simulated time runs as fast as the CPU allows. While an experiment runs,
-    the loop advances it in chunks (one compiled call each) of about
+:class:`Scheduler` (``--clock lockstep``, the default)
+    Simulated time runs as fast as the CPU allows. While an experiment runs, the
+    loop advances it in chunks (one compiled call each) of about
     :data:`LOCKSTEP_CHUNK_S` of compute, sized from the last chunk's speed
     (:data:`LOCKSTEP_CHUNK` ticks to start with), and services the link between
     chunks, so a command or an abort is seen within ~4 ms. The work between two
     chunks (link, progress, telemetry) costs ~0.1-0.2 ms whatever the chunk's
     length: 500-tick chunks (0.5 ms) spent a quarter of the run's wall time on it.
-``realtime``
-    Tick k is due at ``t0 + k ms`` on the monotonic wall clock. The loop sleeps
-    until the next tick is due, then runs every tick that is due in one
-    compiled call; lateness of each chunk's first tick is the *jitter*; a
-    chunk of more than one tick means ticks were *missed* (run late, caught up).
+    Between experiments nothing ticks.
+:class:`RealtimeScheduler` (``--clock realtime``)
+    The tick runs in the compiled realtime loop on its own thread
+    (:mod:`firmware_sim.rt`), from start to exit, whatever this loop does. This
+    loop only moves data: it services the link and the slow tasks, reads what the
+    realtime loop wrote (:meth:`Node.operation_pass`) and sleeps until a frame
+    arrives or :data:`REALTIME_PASS` has passed.
+:class:`PythonRealtimeScheduler` (``--clock realtime --loop python``)
+    The realtime clock as it was before the compiled loop, kept to measure one
+    beside the other (``bench/realtime.py``): tick k of an experiment is due at
+    ``t0 + k ms``; the loop sleeps on an Event until then and runs every tick that
+    is due in one compiled call. Lateness of each call's first tick is its jitter,
+    the extra ticks of a call are missed ticks. Nothing runs between experiments.
 
-Slow tasks (heartbeat 1 Hz, SYS_STATUS, failsafe) run on the wall clock in both
-modes: they talk to people and other programs, whose time is the wall's. This
-is also why the ground-station heartbeat timeout FS_GCS_TOUT is wall seconds
-in both clocks (docs/link.md): lockstep time running 500x faster must not trip it.
+Slow tasks (heartbeat 1 Hz, SYS_STATUS, failsafe) run on the wall clock in every
+mode: they talk to people and other programs, whose time is the wall's. This is also
+why the ground-station heartbeat timeout FS_GCS_TOUT is wall seconds in both clocks
+(docs/link.md): lockstep time running 500x faster must not trip it.
 """
 
 from __future__ import annotations
@@ -32,7 +40,8 @@ import numpy as np
 
 from firmware_sim.node import Node
 
-__all__ = ["Scheduler", "LOCKSTEP_CHUNK", "LOCKSTEP_CHUNK_S", "JitterStats"]
+__all__ = ["LOCKSTEP_CHUNK", "LOCKSTEP_CHUNK_S", "JitterStats", "PythonRealtimeScheduler",
+           "REALTIME_PASS", "RealtimeScheduler", "Scheduler", "make_scheduler"]
 
 #: ticks of a run's first compiled call in lockstep (and the fewest of any call)
 LOCKSTEP_CHUNK = 500
@@ -44,40 +53,20 @@ _LOCKSTEP_CHUNK_MAX = 20_000
 #: several chunks' worth in one put; answers to requests go at once. A put costs
 #: 0.05-2 ms of the loop (more while the record's deflate thread runs), a chunk 4 ms
 LOCKSTEP_FLUSH_S = 0.02
+#: s: longest sleep of the realtime Python loop (rings drained at least this often)
+REALTIME_PASS = 0.005
 _IDLE_WAIT = 0.02  # s: longest sleep while idle (slow tasks stay on time)
 _DT = 1e-3
 
 
-@dataclass
-class JitterStats:
-    """Realtime tick lateness (us) per chunk, and the count of ticks run late."""
-
-    lateness_us: list[float] = field(default_factory=list)
-    missed_ticks: int = 0
-    ticks: int = 0
-
-    def summary(self) -> dict[str, float]:
-        a = np.asarray(self.lateness_us) if self.lateness_us else np.zeros(1)
-        return {
-            "realtime_jitter_p99_us": float(np.percentile(a, 99)),
-            "realtime_jitter_max_us": float(a.max()),
-            "missed_ticks": int(self.missed_ticks),
-            "ticks": int(self.ticks),
-        }
-
-
 class Scheduler:
-    """Runs a :class:`Node` until :meth:`stop`."""
+    """Runs a :class:`Node` in lockstep until :meth:`stop`."""
 
-    def __init__(self, node: Node, clock: str = "lockstep") -> None:
-        if clock not in ("lockstep", "realtime"):
-            raise ValueError(f"clock must be 'lockstep' or 'realtime', got {clock!r}")
+    clock = "lockstep"
+
+    def __init__(self, node: Node) -> None:
         self.node = node
-        self.clock = clock
         self._stop = threading.Event()
-        self.jitter = JitterStats()
-        self._rt_start: float | None = None
-        self._rt_run = None
         self._chunk_run = None  # the run the lockstep chunk size was measured on
         self._chunk = LOCKSTEP_CHUNK
         self._flushed = 0.0  # monotonic time of the last flush
@@ -99,10 +88,7 @@ class Scheduler:
                 node.wakeup.clear()
                 continue
             if run.abort_request is None:
-                if self.clock == "lockstep":
-                    self._lockstep_step(run)
-                else:
-                    self._realtime_step(run)
+                self.advance(run)
             node.after_advance()
             if (self.clock == "lockstep" and node.run is run and not node.reply_pending
                     and time.monotonic() - self._flushed < LOCKSTEP_FLUSH_S):
@@ -110,7 +96,7 @@ class Scheduler:
             node.flush()
             self._flushed = time.monotonic()
 
-    def _lockstep_step(self, run) -> None:
+    def advance(self, run) -> None:
         """One chunk of about LOCKSTEP_CHUNK_S, sized from the previous chunk's speed."""
         if self._chunk_run is not run:
             self._chunk_run, self._chunk = run, LOCKSTEP_CHUNK
@@ -121,7 +107,41 @@ class Scheduler:
             want = int(self._chunk * LOCKSTEP_CHUNK_S / wall)
             self._chunk = max(LOCKSTEP_CHUNK, min(_LOCKSTEP_CHUNK_MAX, want))
 
-    def _realtime_step(self, run) -> None:
+    def summary(self) -> dict[str, float]:
+        """Timing figures to print at exit (none in lockstep)."""
+        return {}
+
+
+@dataclass
+class JitterStats:
+    """Realtime tick lateness (us) per chunk, and the count of ticks run late."""
+
+    lateness_us: list[float] = field(default_factory=list)
+    missed_ticks: int = 0
+    ticks: int = 0
+
+    def summary(self) -> dict[str, float]:
+        a = np.asarray(self.lateness_us) if self.lateness_us else np.zeros(1)
+        return {
+            "realtime_jitter_p99_us": float(np.percentile(a, 99)),
+            "realtime_jitter_max_us": float(a.max()),
+            "realtime_missed_ticks": int(self.missed_ticks),
+            "realtime_ticks": int(self.ticks),
+        }
+
+
+class PythonRealtimeScheduler(Scheduler):
+    """``--loop python``: experiments in compiled chunks paced by a Python loop (see above)."""
+
+    clock = "realtime"
+
+    def __init__(self, node: Node) -> None:
+        super().__init__(node)
+        self.jitter = JitterStats()
+        self._rt_start: float | None = None
+        self._rt_run = None
+
+    def advance(self, run) -> None:
         exp = run.experiment
         if self._rt_run is not run:
             self._rt_run, self._rt_start = run, time.monotonic() - exp.tick * _DT
@@ -141,3 +161,39 @@ class Scheduler:
         self.jitter.missed_ticks += due - 1
         self.jitter.ticks += due
         exp.advance(int(due))
+
+    def summary(self) -> dict[str, float]:
+        return self.jitter.summary() if self.jitter.ticks else {}
+
+
+class RealtimeScheduler(Scheduler):
+    """``--clock realtime``: the Python side beside the compiled loop (see above)."""
+
+    clock = "realtime"
+
+    def run(self) -> None:
+        node = self.node
+        while not self._stop.is_set():
+            now = time.monotonic()
+            node.service(now)
+            node.poll_pending(now)
+            node.operation_pass(now)
+            node.after_advance()
+            node.flush()
+            node.wakeup.wait(REALTIME_PASS)
+            node.wakeup.clear()
+
+    def summary(self) -> dict[str, float]:
+        loop = self.node.loop
+        return loop.timing() if loop is not None else {}
+
+
+def make_scheduler(node: Node, clock: str = "lockstep", loop: str = "compiled") -> Scheduler:
+    """The scheduler of ``fwsim --clock CLOCK --loop LOOP``."""
+    if clock not in ("lockstep", "realtime"):
+        raise ValueError(f"clock must be 'lockstep' or 'realtime', got {clock!r}")
+    if loop not in ("compiled", "python"):
+        raise ValueError(f"loop must be 'compiled' or 'python', got {loop!r}")
+    if clock == "lockstep":
+        return Scheduler(node)
+    return RealtimeScheduler(node) if loop == "compiled" else PythonRealtimeScheduler(node)

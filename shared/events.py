@@ -7,6 +7,10 @@ the ground station gets the kind back with :func:`parse`, and no other module
 reads wording. A format is a template over two fields, ``subject`` (a parameter,
 command or record: no spaces) and ``detail`` (free words for people, may be
 empty); the literal words around them are the tag that :func:`parse` anchors on.
+Events of the running firmware (operation, injected faults) carry a third field,
+``t``: the firmware's own clock in seconds (its tick / 1000, three decimals), so a
+ground station can tell when on the firmware something happened, whatever the link
+delayed.
 
 The signing refusals (``refused VERDICT MSG: ...``) have their own maker and
 test in :mod:`shared.signing`; :func:`parse` recognises them too, as
@@ -53,6 +57,10 @@ class Kind(Enum):
     REFUSED = "refused"
     STORE_CORRUPT = "store_corrupt"
     OVERRIDES_REVERTED = "overrides_reverted"
+    OPERATION = "operation"
+    INJECTED = "injected"
+    TASK = "task"
+    LOOP = "loop"
 
 
 #: kind -> (template, default MAV_SEVERITY); ``{subject}`` has no spaces
@@ -75,6 +83,14 @@ _FORMATS: dict[Kind, tuple[str, int]] = {
     Kind.REFUSED: ("refused {subject} {detail}", _WARNING),
     Kind.STORE_CORRUPT: ("PARAMETER STORE CORRUPT: {detail}", _CRITICAL),
     Kind.OVERRIDES_REVERTED: ("OVERRIDES REVERTED: {detail}", _WARNING),
+    # realtime operation: subject = what the loop does now (hold, sine, ..., experiment,
+    # failsafe_hold, trip_hold), from firmware time t
+    Kind.OPERATION: ("OPS {subject} at t {t} s: {detail}", _INFO),
+    # a SIM_* parameter set while operating, in effect from firmware time t
+    Kind.INJECTED: ("SIM {subject} injected at t {t} s: {detail}", _NOTICE),
+    # one row of the task table (on request): subject = the task's name
+    Kind.TASK: ("TASK {subject}: {detail}", _INFO),
+    Kind.LOOP: ("RT loop {subject}: {detail}", _INFO),
 }
 
 #: kinds the firmware repeats to every ground station that connects while they hold
@@ -86,6 +102,7 @@ def _pattern(template: str) -> re.Pattern[str]:
     out = re.escape(template)
     out = out.replace(re.escape("{subject}"), r"(?P<subject>\S+)")
     out = out.replace(re.escape("{detail}"), r"(?P<detail>.*)")
+    out = out.replace(re.escape("{t}"), r"(?P<t>-?\d+\.\d+)")
     return re.compile(f"^{out}$", re.S)
 
 
@@ -99,14 +116,15 @@ _PATTERNS = [(k, _pattern(_FORMATS[k][0])) for k in _ORDER]
 
 @dataclass(frozen=True)
 class Event:
-    """A recognised event: its kind, subject (may be empty) and detail (may be empty)."""
+    """A recognised event: kind, subject and detail (may be empty), firmware time ``t`` (s)."""
 
     kind: Kind
     subject: str = ""
     detail: str = ""
+    t: float | None = None
 
 
-def text(kind: Kind, subject: str | int = "", detail: str = "") -> str:
+def text(kind: Kind, subject: str | int = "", detail: str = "", t: float | None = None) -> str:
     """The STATUSTEXT of an event.
 
     Parameters
@@ -117,11 +135,14 @@ def text(kind: Kind, subject: str | int = "", detail: str = "") -> str:
         The parameter, command or record it is about (no spaces); empty if none.
     detail : str
         Words for people; empty if none.
+    t : float, optional
+        Firmware time, s, of the kinds whose format has one (``{t}``).
 
     Returns
     -------
     str
-        The text; :func:`parse` of it gives ``Event(kind, subject, detail)`` back.
+        The text; :func:`parse` of it gives ``Event(kind, subject, detail, t)`` back
+        (``t`` rounded to the millisecond: one tick).
     """
     subject = str(subject)
     if any(c.isspace() for c in subject):
@@ -129,7 +150,10 @@ def text(kind: Kind, subject: str | int = "", detail: str = "") -> str:
     template = _FORMATS[kind][0]
     if "{subject}" in template and not subject:
         raise ValueError(f"{kind.name} needs a subject")
-    return template.format(subject=subject, detail=detail)
+    if ("{t}" in template) != (t is not None):
+        raise ValueError(f"{kind.name}: firmware time t is {'needed' if t is None else 'not used'}")
+    return template.format(subject=subject, detail=detail,
+                           t="" if t is None else f"{float(t):.3f}")
 
 
 def severity(kind: Kind) -> int:
@@ -153,5 +177,7 @@ def parse(message: str) -> Event | None:
         m = pattern.match(message)
         if m:
             groups = m.groupdict()
-            return Event(kind, groups.get("subject") or "", groups.get("detail") or "")
+            t = groups.get("t")
+            return Event(kind, groups.get("subject") or "", groups.get("detail") or "",
+                         None if t is None else float(t))
     return None

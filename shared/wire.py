@@ -77,6 +77,9 @@ __all__ = [
     "text_field",
     "shortest_float32",
     "CONTROLLER_MODES",
+    "OPS_STATES",
+    "custom_mode",
+    "custom_mode_parts",
     "command_name",
     "enum_name",
     "result_name",
@@ -109,6 +112,25 @@ PROFILE_IDS: dict[str, int] = {name: pid for pid, name in PROFILES.items()}
 
 #: CTL_MODE values (the firmware's controller; HEARTBEAT custom_mode carries it too)
 CONTROLLER_MODES: dict[int, str] = {0: "FOPID", 1: "QFT", 2: "PID", 3: "open loop"}
+
+#: what a realtime firmware's loop does between and during experiments (HEARTBEAT
+#: custom_mode bits 8-15); 0 when nothing runs between experiments (lockstep)
+OPS_STATES: dict[int, str] = {0: "none", 1: "reference", 2: "hold", 3: "experiment",
+                              4: "failsafe_hold", 5: "trip_hold"}
+
+
+def custom_mode(ctl_mode: int, ops_state: int = 0, ops_profile: int = 0) -> int:
+    """HEARTBEAT ``custom_mode``: CTL_MODE in bits 0-7, the operation state
+    (:data:`OPS_STATES`) in bits 8-15, OPS_PROFILE in bits 16-23 (PX4 packs its main
+    and sub modes into custom_mode the same way). Lockstep sends CTL_MODE alone."""
+    return (int(ctl_mode) & 0xFF) | (int(ops_state) & 0xFF) << 8 | (int(ops_profile) & 0xFF) << 16
+
+
+def custom_mode_parts(value: int) -> tuple[int, int, int]:
+    """(CTL_MODE, operation state, OPS_PROFILE) of a HEARTBEAT ``custom_mode``."""
+    value = int(value)
+    return value & 0xFF, (value >> 8) & 0xFF, (value >> 16) & 0xFF
+
 
 #: names of this project's own commands (MAV_CMD_USER_1..4 in pymavlink's table)
 _OWN_COMMANDS = {

@@ -23,12 +23,22 @@ def _needs_detail(kind: Kind) -> bool:
     return "{detail}" in events._FORMATS[kind][0]
 
 
-@given(st.sampled_from(list(Kind)), _SUBJECT, _DETAIL)
-def test_every_kind_round_trips(kind, subject, detail):
+@given(st.sampled_from(list(Kind)), _SUBJECT, _DETAIL, st.integers(0, 10**10))
+def test_every_kind_round_trips(kind, subject, detail, tick):
     subject = subject if _needs_subject(kind) else ""
     detail = detail if _needs_detail(kind) else ""
-    ev = events.parse(events.text(kind, subject, detail))
-    assert ev == events.Event(kind, subject, detail)
+    t = tick / 1000 if "{t}" in events._FORMATS[kind][0] else None  # firmware time, ms ticks
+    ev = events.parse(events.text(kind, subject, detail, t))
+    assert ev == events.Event(kind, subject, detail, t)
+
+
+def test_firmware_time_is_given_exactly_where_the_format_has_it():
+    assert events.text(Kind.INJECTED, "SIM_LEAK_KI", "3e-08 (was 0)", t=12.3456) == \
+        "SIM SIM_LEAK_KI injected at t 12.346 s: 3e-08 (was 0)"
+    with pytest.raises(ValueError, match="needed"):
+        events.text(Kind.OPERATION, "sine", "5 mm")
+    with pytest.raises(ValueError, match="not used"):
+        events.text(Kind.RUN_DONE, 3, t=1.0)
 
 
 def test_the_firmware_wordings_users_know_are_kept():

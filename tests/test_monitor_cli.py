@@ -431,7 +431,9 @@ def test_progress_and_sample_rate_of_a_realtime_experiment(fwsim_factory):
     assert 800 < rate < 1200, rate
     assert lines[-1][1]["experiment"] == {"state": "done", "progress": 100.0,
                                           "record_id": result["rid"]}
-    assert lines[-1][1]["samples"] == 3000 and lines[-1][1]["batches_lost"] == 0
+    # realtime: operation samples (array_id 0) stream around the record's own
+    assert model.vehicles[3].record_samples[result["rid"]] == 3000
+    assert lines[-1][1]["batches_lost"] == 0
     # the screen of the run that ended mid-experiment
     row = next(r for r in table_rows(console.export_text()) if len(r) == 7)
     assert row[1] == "FOPID active" and row[2].startswith("running ")

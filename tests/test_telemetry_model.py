@@ -385,3 +385,77 @@ def test_traces_hold_the_last_samples_whatever_the_batching(chunks, history):
     assert list(v.traces["y"]) == list(y[-history:])
 
 
+
+
+# --- a realtime firmware: operation, injected fault, alarm on its clock ---------------------
+
+
+def _statustext(text: str, severity: int = M.MAV_SEVERITY_INFO, text_id: int = 1) -> list:
+    """STATUSTEXT as the firmware sends it: in 50-byte chunks sharing an id when longer."""
+    return [M.MAVLink_statustext_message(severity, chunk, cid, seq)
+            for chunk, cid, seq in wire.split_statustext(text, text_id)]
+
+
+def _heartbeat(custom_mode: int, status: int = M.MAV_STATE_ACTIVE):
+    """The firmware's HEARTBEAT: custom mode enabled, as fwsim sends it."""
+    return M.MAVLink_heartbeat_message(M.MAV_TYPE_GENERIC, M.MAV_AUTOPILOT_GENERIC,
+                                       M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode,
+                                       status, 3)
+
+
+def test_operation_fault_and_alarm_on_the_firmware_clock():
+    fw = Firmware(4)
+    model = MonitorModel()
+    sine = wire.custom_mode(0, 1, 3)  # FOPID, following the reference, OPS_PROFILE 3
+    msgs = fw.msgs(
+        _heartbeat(sine),
+        *_statustext(events.text(Kind.OPERATION, "sine", "5 mm, period 1 s", t=12.0)),
+        M.MAVLink_named_value_float_message(20499, b"LEAK_D4", 1.4e-4),
+        *_statustext(events.text(Kind.INJECTED, "SIM_LEAK_KI", "3e-08 (was 0)", t=20.733), 2),
+        M.MAVLink_named_value_float_message(20999, b"LEAK_D4", 1.3e-4),
+        M.MAVLink_named_value_float_message(21499, b"LEAK_D4", 5.0e-5),
+        M.MAVLink_named_value_float_message(21499, b"LEAK_DEL", -64.0),
+        *_statustext(events.text(Kind.LEAK_ALARM, detail="leakage suspected: d4 change -64.0%"),
+                     M.MAV_SEVERITY_WARNING, 3),
+        M.MAVLink_named_value_float_message(21999, b"LEAK_D4", 5.1e-5),
+    )
+    feed(model, msgs)
+    v = model.vehicles[4]
+    op = v.to_json(model.now)["operation"]
+    assert v.ctl_mode == "FOPID" and op["state"] == "sine"
+    assert op["event"] == "sine" and op["event_t"] == 12.0
+    assert op["fault"] == {"param": "SIM_LEAK_KI", "t": 20.733, "detail": "3e-08 (was 0)"}
+    # the window that raised it (the LEAK_D4 just before the alarm), not the one after
+    assert op["alarm_t"] == 21.499 and op["leak_t"] == 21.999
+    rows = table_rows(render_text(model, width=120))
+    (row,) = [r for r in rows if len(r) == 4]
+    assert row == ["4", "sine t 12.0", "SIM_LEAK_KI 3e-08 (was 0) t 20.733", "t 21.499 (+0.766)"]
+
+
+def test_a_lockstep_firmware_has_no_operation_table():
+    fw = Firmware(2)
+    model = MonitorModel()
+    feed(model, fw.msgs(_heartbeat(1, M.MAV_STATE_STANDBY)))
+    v = model.vehicles[2]
+    assert v.ctl_mode == "QFT" and v.to_json(model.now)["operation"]["state"] is None
+    assert "operation (t: firmware clock" not in render_text(model, width=120)
+
+
+def test_operation_and_record_samples_each_tile_their_own_clock():
+    fw = Firmware(5)
+    model = MonitorModel()
+
+    def batch(first_tick, array_id, n):
+        zeros = [np.zeros(n)] * 4
+        return [M.MAVLink_debug_float_array_message(**f)
+                for f in wire.pack_samples(first_tick, array_id, zeros)]
+
+    # operation ticks 0..27, the record's 0..13 (its own clock), operation again from 1042
+    msgs = fw.msgs(*batch(0, 0, 28), *batch(0, 9, 14), *batch(1042, 0, 14))
+    feed(model, msgs)
+    v = model.vehicles[5]
+    assert v.batches_lost == 0 and v.samples == 56 and v.record_samples == {9: 14}
+    assert v.sample_array == 0 and v.exp_samples == 14
+    # a gap within one clock is still a loss
+    feed(model, fw.msgs(*batch(1084, 0, 14)), t0=200.0)
+    assert v.batches_lost == 2

@@ -163,6 +163,8 @@ class CommandProtocol:
             mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._send_autopilot_version,
             mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._send_heartbeat,
             mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._send_sys_status,
+            # the task table, one STATUSTEXT per task (ArduPilot prints its scheduler so)
+            mavlink.MAVLINK_MSG_ID_STATUSTEXT: self._send_task_report,
         }
         sender = senders.get(msg_id)
         if sender is None:

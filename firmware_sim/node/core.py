@@ -17,6 +17,7 @@ from firmware_sim.node.experiments import ExperimentControl, ExperimentRun, _Pen
 from firmware_sim.node.inbox import Inbox
 from firmware_sim.node.logs import LogProtocol
 from firmware_sim.node.notices import Notice, Peers
+from firmware_sim.node.operation import OperationControl
 from firmware_sim.node.overrides import OverrideControl, OverrideSession
 from firmware_sim.node.params_server import ParamProtocol
 from firmware_sim.node.tasks import Task, TaskTable
@@ -58,7 +59,8 @@ class _Streams:
     monitor: bool = True
 
 
-class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl, OverrideControl):
+class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl, OverrideControl,
+           OperationControl):
     """One firmware's protocol state.
 
     Parameters
@@ -122,13 +124,17 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl, Overr
         self.reply_pending = False
         self.streams = _Streams()
         #: the slow tasks (wall clock): heartbeat and SYS_STATUS at the rates
-        #: SET_MESSAGE_INTERVAL sets, the failsafe check at 10 Hz
+        #: SET_MESSAGE_INTERVAL sets, the failsafe check at 10 Hz; the link (incoming
+        #: frames) and, in realtime, the loop's rings on demand
         self.tasks = TaskTable([
             Task("heartbeat", 1.0, lambda now: self._send_heartbeat(), budget_us=500.0),
             Task("sys_status", 1.0, lambda now: self._send_sys_status(), budget_us=500.0),
             Task("failsafe", 0.1, self._check_failsafe, budget_us=200.0),
             Task("overrides", 0.5, self._check_overrides, budget_us=200.0),
+            Task("link", None, lambda now: None, budget_us=5000.0),
         ])
+        if clock == "realtime":
+            self.tasks.add(Task("rings", None, lambda now: None, budget_us=5000.0))
         self.run: ExperimentRun | None = None
         #: set once the compiled engine is loaded (fwsim loads it in the background):
         #: until then a RUN_EXPERIMENT waits as a pending run, answered IN_PROGRESS 0 %,
@@ -156,6 +162,7 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl, Overr
         self._monitor = None
         self._monitor_base_applied = 0.0
         self._new_monitor()
+        self._init_operation()
 
     def _load_store(self, reset: bool) -> ParamStore:
         """The parameters at start. A corrupt store is moved aside (never overwritten)
@@ -244,9 +251,11 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl, Overr
             self.send(self.mav.statustext_encode(severity, chunk, chunk_id, seq), to)
 
     def event(self, kind: Kind, subject: str | int = "", detail: str = "",
-              severity: int | None = None, to: Transport | None = None) -> None:
-        """Report an event (:mod:`shared.events`: its one format) as STATUSTEXT."""
-        self.statustext(events.text(kind, subject, detail),
+              severity: int | None = None, to: Transport | None = None,
+              t: float | None = None) -> None:
+        """Report an event (:mod:`shared.events`: its one format) as STATUSTEXT;
+        ``t`` is the firmware time (s) of the kinds that carry one."""
+        self.statustext(events.text(kind, subject, detail, t),
                         events.severity(kind) if severity is None else severity, to)
 
     # --- main entry points ---------------------------------------------------------
@@ -254,6 +263,13 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl, Overr
         """Handle every queued incoming frame, then the slow tasks."""
         now = time.monotonic() if now is None else now
         self._now = now
+        with self.tasks.timed("link"):
+            self._handle_inbox(now)
+        if self.inbox.pending:
+            self.wakeup.set()  # the budget ran out: the loop comes straight back
+        self.tasks.run_due(now)
+
+    def _handle_inbox(self, now: float) -> None:
         for data, via, sender in self.inbox.take():
             reader = self._readers[id(via)]
             bad_before = reader.bad
@@ -268,20 +284,19 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl, Overr
             self.counters["bad_frames"] += reader.bad - bad_before
         self.commit_params()  # the pass's PARAM_SETs: one store write, then their answers
         self.sender = None
-        if self.inbox.pending:
-            self.wakeup.set()  # the budget ran out: the loop comes straight back
-        self.tasks.run_due(now)
 
     # --- helpers for sending state -------------------------------------------------
     def _system_status(self) -> int:
         if self.failsafe:
             return mavlink.MAV_STATE_CRITICAL
-        return mavlink.MAV_STATE_ACTIVE if self.run else mavlink.MAV_STATE_STANDBY
+        # realtime: the loop drives the valve all the time, an experiment or not
+        driving = self.run is not None or self.loop is not None
+        return mavlink.MAV_STATE_ACTIVE if driving else mavlink.MAV_STATE_STANDBY
 
     def _send_heartbeat(self, to: Transport | None = None) -> None:
-        custom = int(self.params["CTL_MODE"]) & 0xFF
+        custom = self._ops_custom_mode()
         mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        if self.run:
+        if self.run is not None or self.loop is not None:
             mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         self.send(
             self.mav.heartbeat_encode(
@@ -292,7 +307,8 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl, Overr
         )
 
     def _send_sys_status(self, to: Transport | None = None) -> None:
-        # the failsafe holds the valve at 0 V: the outputs are no longer the controller's
+        # the failsafe holds (lockstep: valve at 0 V; realtime: the position): the outputs
+        # no longer follow the operator's commands. load: the realtime tick's busy share
         faults = mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS if self.failsafe else 0
         if self.store_fault is not None:  # runs are refused: "not ready", as a pre-arm check
             faults |= mavlink.MAV_SYS_STATUS_PREARM_CHECK
@@ -307,7 +323,7 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl, Overr
         )
         self.send(
             self.mav.sys_status_encode(
-                SYS_STATUS_PRESENT, SYS_STATUS_PRESENT, health, 0, 0, -1, -1, 0,
+                SYS_STATUS_PRESENT, SYS_STATUS_PRESENT, health, self._ops_load(), 0, -1, -1, 0,
                 min(errors, 0xFFFF), self.counters["unsigned_refused"] & 0xFFFF,
                 self.counters["badsig_refused"] & 0xFFFF,
                 self.counters["replay_refused"] & 0xFFFF, self.counters["records"] & 0xFFFF,
@@ -403,7 +419,10 @@ class Node(ParamProtocol, CommandProtocol, LogProtocol, ExperimentControl, Overr
             return
         if now - self.last_gcs_heartbeat > tout:
             self.failsafe = True
-            self.event(Kind.FAILSAFE, detail=f"no GCS heartbeat for {tout:g} s, valve hold")
+            # lockstep: nothing runs after the abort, the valve is closed (0 V); realtime:
+            # the loop holds the present position in closed loop, the monitor runs on
+            hold = "position hold, monitor on" if self.clock == "realtime" else "valve hold"
+            self.event(Kind.FAILSAFE, detail=f"no GCS heartbeat for {tout:g} s, {hold}")
             if self.run is not None:
                 self.run.abort_request = "failsafe: ground-station heartbeat lost"
             if self.pending is not None:

@@ -107,8 +107,13 @@ class ExperimentControl:
             self._deny(command, f"bad args: {exc}", via, target, param2=param2)
             self.commands.done(key, (mavlink.MAV_RESULT_DENIED, 0, param2))
             return
-        from firmware_sim.engine import COLUMNS, Experiment
+        from firmware_sim.engine import COLUMNS
 
+        try:
+            exp = self._new_experiment(setup, record_id)
+        except RuntimeError as exc:  # the realtime loop's rings or slots are busy
+            self._deny(command, f"busy: {exc}", via, target, param2=record_id if acked else 0)
+            return
         if self._log_cache and self._log_cache[0] == record_id:
             self._log_cache = None
         meta["id"] = record_id
@@ -119,7 +124,7 @@ class ExperimentControl:
         meta["request"] = {"params": [float(x) for x in p], "sender": key.sender}
         meta["overrides"] = sorted(self.overrides.stored) if self.overrides else []
         self._new_monitor()
-        self.run = ExperimentRun(record_id, Experiment(setup), meta, key, via, time.monotonic(),
+        self.run = ExperimentRun(record_id, exp, meta, key, via, time.monotonic(),
                                  stream=RecordStream(COLUMNS))
         self._ack(command, mavlink.MAV_RESULT_IN_PROGRESS, via, 0, record_id, target)
         self.run.last_progress_pct = 0
@@ -129,6 +134,17 @@ class ExperimentControl:
                    f"esyn {meta['esyn_pct']:g}%")
 
     # --- experiments -------------------------------------------------------------
+    def _new_experiment(self, setup, record_id: int):
+        """The experiment object: the engine's (lockstep, ``--loop python``), or one the
+        realtime loop runs (it starts from the plant state the operation left)."""
+        if self.loop is not None:
+            from firmware_sim.rt.experiment import LoopExperiment
+
+            return LoopExperiment(self.loop, setup, record_id)
+        from firmware_sim.engine import Experiment
+
+        return Experiment(setup)
+
     def _experiment_setup(self, p: tuple) -> tuple[Any, dict]:
         return setup_from_params(self.params.as_dict(), p, self._load_record)
 
@@ -153,19 +169,25 @@ class ExperimentControl:
                 self._monitor_events(self._monitor.set_baseline(base))
         self._monitor_base_applied = base
 
-    def _monitor_events(self, events) -> None:
+    def _monitor_events(self, events, t_ms: int | None = None) -> None:
+        """Send the LeakMonitor's events; NAMED_VALUE_FLOAT at firmware time ``t_ms``
+        (the window's tick in realtime operation; default now)."""
+        t_ms = self._time_ms() if t_ms is None else int(t_ms) & 0xFFFFFFFF
         for ev in events:
             if self.streams.monitor:
                 for name, value in ev.values.items():
                     if math.isfinite(value):
                         self.send(self.mav.named_value_float_encode(
-                            self._time_ms(), name.encode(), float(value)))
+                            t_ms, name.encode(), float(value)))
             if ev.text:
                 self.statustext(ev.text, ev.severity)
 
     def _time_ms(self) -> int:
+        """Firmware time, ms: the experiment's tick, else the realtime loop's, else wall."""
         if self.run is not None:
             return int(self.run.experiment.tick) & 0xFFFFFFFF
+        if self.loop is not None:
+            return self.loop.tick & 0xFFFFFFFF
         return int((time.monotonic() - self._boot) * 1000) & 0xFFFFFFFF
 
     def after_advance(self) -> None:
@@ -216,9 +238,14 @@ class ExperimentControl:
             abort_reason=reason,
             monitor={"ticks": [int(x) for x in ticks], "d4": [float(x) for x in d4]},
         )
+        x0 = getattr(exp, "x0", None)  # realtime: the plant state the experiment began in
+        if x0 is not None:
+            meta["x0"] = [float(v) for v in x0]
+            meta["loop_tick0"] = int(exp.start_tick)
         data = run.stream.finish(run.record_id, meta, exp)
         command, target = wire.CMD_RUN_EXPERIMENT, run.command_key.target
         self.run = None
+        self._experiment_handed_back(exp)
         try:
             self.state.save_record_bytes(run.record_id, data)
         except OSError as exc:

@@ -106,8 +106,10 @@ class OverrideControl:
         changes = []
         for name, value in session.stored.items():
             if self.params.get(name) != value:
-                changes.append(f"{name} {self.params.get(name):g} -> {value:g}")
+                live = self.params.get(name)
+                changes.append(f"{name} {live:g} -> {value:g}")
                 self.params.set(name, value)
+                self._param_changed(name, live)  # realtime: the operation follows
         if why is None:
             return
         detail = (f"{why}; " + (", ".join(changes) if changes else "nothing had changed")

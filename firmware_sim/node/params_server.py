@@ -104,6 +104,9 @@ class ParamProtocol:
                         self.event(Kind.PARAM_REJECTED, name,
                                    f"store write failed ({exc.strerror})",
                                    mavlink.MAV_SEVERITY_ERROR, to=via)
+        for name, old, _, _, _ in pending:
+            if self.params.get(name) != old:
+                self._param_changed(name, old)  # realtime: into the running operation
         for _, _, index, via, _ in pending:
             self._send_param(index, via)
 
@@ -119,6 +122,7 @@ class ParamProtocol:
                        f"(it ends them, or they end when it is gone)", via, target,
                        mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
             return
+        before = self.params.as_dict()
         try:
             if action == 0:
                 text = self._storage_read()
@@ -142,6 +146,7 @@ class ParamProtocol:
             self._deny(command, f"storage failed: {exc}", via, target,
                        mavlink.MAV_RESULT_FAILED)
             return
+        self._params_replaced(before)
         self.event(Kind.STORAGE, detail=text, to=via)
         self._final_ack(command, mavlink.MAV_RESULT_ACCEPTED, via, target)
 

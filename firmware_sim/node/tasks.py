@@ -6,12 +6,18 @@ took longer than the budget (*overruns*) and the longest run. A task's rate can
 change while the firmware runs (SET_MESSAGE_INTERVAL); a rate of None switches
 it off. Times are wall-clock seconds (``time.monotonic``): the slow tasks talk
 to people and other programs, whose time is the wall's.
+
+A task the loop runs on demand rather than at a rate (servicing the link when frames
+arrive, reading the realtime loop's rings) is timed with :meth:`TaskTable.timed`; its
+rate reads None ("on demand"). The realtime loop's own 1 kHz tick is compiled and
+timed in compiled code; the node adds it to the report (``node/operation.py``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 __all__ = ["Task", "TaskTable"]
@@ -76,10 +82,25 @@ class TaskTable:
             # that falls behind skips ahead instead of running in a burst
             following = task.next_due + task.period_s
             task.next_due = following if following > now else now + task.period_s
-            start = time.perf_counter()
-            task.action(now)
-            took_us = (time.perf_counter() - start) * 1e6
+            with self.timed(task.name):
+                task.action(now)
             task.last_run = now
+
+    def add(self, task: Task) -> None:
+        """One more task (a name not yet in the table)."""
+        if task.name in self.tasks:
+            raise ValueError(f"task names must be unique, {task.name!r} is taken")
+        self.tasks[task.name] = task
+
+    @contextlib.contextmanager
+    def timed(self, name: str) -> Iterator[None]:
+        """Count one run of task ``name`` (runs, longest, overruns) around a block."""
+        task = self.tasks[name]
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            took_us = (time.perf_counter() - start) * 1e6
             task.runs += 1
             task.max_us = max(task.max_us, took_us)
             if took_us > task.budget_us:

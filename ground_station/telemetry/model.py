@@ -18,6 +18,7 @@ __all__ = [
     "LinkHealth",
     "MAV_STATES",
     "MonitorModel",
+    "OperationView",
     "SEVERITIES",
     "TRACES",
     "VehicleView",
@@ -121,6 +122,51 @@ class Event:
 
 
 @dataclass
+class OperationView:
+    """What a realtime firmware's loop does, the last fault injected and the last alarm.
+
+    Times are the firmware's own clock (s: its tick / 1000), as its events and
+    telemetry carry it, so ``alarm_t - fault_t`` is what happened on the firmware,
+    whatever the link added.
+    """
+
+    state: str | None = None  # HEARTBEAT custom_mode (wire.OPS_STATES); None: never said
+    profile: int = 0
+    event: str | None = None  # subject of the last ``operation`` event
+    event_t: float | None = None
+    event_detail: str = ""
+    fault: str | None = None  # parameter of the last ``injected`` event
+    fault_t: float | None = None
+    fault_detail: str = ""
+    faults: int = 0
+    alarm_t: float | None = None  # firmware time of the window that raised the alarm
+    leak_t: float | None = None  # firmware time of the last LEAK_D4
+
+    @property
+    def known(self) -> bool:
+        """True once the firmware said anything about operation (a realtime firmware)."""
+        return self.state not in (None, "none") or self.event is not None or self.faults > 0
+
+    @property
+    def label(self) -> str:
+        """What the loop does, for people: a profile name, hold, experiment, ..."""
+        if self.state == "reference":
+            return wire.PROFILES.get(self.profile, f"profile {self.profile}")
+        return self.state or (self.event or "-")
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "state": self.label if self.known else None,
+            "event": self.event, "event_t": self.event_t, "event_detail": self.event_detail,
+            "fault": None if self.fault is None else {
+                "param": self.fault, "t": self.fault_t, "detail": self.fault_detail},
+            "faults": self.faults,
+            "alarm_t": self.alarm_t,
+            "leak_t": self.leak_t,
+        }
+
+
+@dataclass
 class VehicleView:
     """What the monitor knows about one firmware."""
 
@@ -143,7 +189,11 @@ class VehicleView:
     samples: int = 0
     sample_time: float | None = None
     batches_lost: int = 0
+    sample_array: int | None = None  # array_id of the last batch: record id, 0 operation
+    exp_samples: int = 0  # samples of that record (or of this stretch of operation)
+    record_samples: dict[int, int] = field(default_factory=dict)  # per record id seen
     named: dict[str, float] = field(default_factory=dict)
+    operation: OperationView = field(default_factory=OperationView)
     health: LinkHealth = field(init=False)
     traces: dict[str, deque] = field(init=False)
     _next_usec: int | None = None
@@ -185,12 +235,15 @@ class VehicleView:
                 "progress": self.exp_progress,
                 "record_id": self.exp_record,
             },
+            "operation": self.operation.to_json(),
             "r_f": self.last("r_f"),
             "y": self.last("y"),
             "e_r": self.last("e_r"),
             "u": self.last("u"),
             "sample_time": self.sample_time,
             "samples": self.samples,
+            "sample_array": self.sample_array,
+            "array_samples": self.exp_samples,
             "batches_lost": self.batches_lost,
             "leak_d4": self.leak_d4,
             "leak_del": self.leak_del,
@@ -311,8 +364,11 @@ class MonitorModel:
         v.last_heartbeat = t
         v.custom_mode = int(msg.custom_mode)
         if msg.base_mode & wire.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            # the firmware reports CTL_MODE as its custom mode
-            v.params["CTL_MODE"] = float(msg.custom_mode)
+            # the firmware reports CTL_MODE, and in realtime its operation, as custom mode
+            ctl, ops, profile = wire.custom_mode_parts(msg.custom_mode)
+            v.params["CTL_MODE"] = float(ctl)
+            v.operation.state = wire.OPS_STATES.get(ops, f"state {ops}")
+            v.operation.profile = profile
         previous = v.system_status
         v.system_status = int(msg.system_status)
         # The firmware holds position in failsafe and says so as MAV_STATE_CRITICAL.
@@ -357,8 +413,11 @@ class MonitorModel:
         if n == 0:
             return
         # Batches tile simulated time (time_usec of the next = end of this one);
-        # a jump forward is lost batches, a jump back is a new experiment.
+        # a jump forward is lost batches, a jump back is a new experiment. A new
+        # array_id (a record, or 0: a realtime firmware's operation) starts a new clock.
         usec = int(msg.time_usec)
+        if int(msg.array_id) != v.sample_array:
+            v.sample_array, v.exp_samples, v._next_usec = int(msg.array_id), 0, None
         if v._next_usec is not None and usec > v._next_usec:
             missing = (usec - v._next_usec) // 1000
             v.batches_lost += int(math.ceil(missing / wire.SAMPLES_PER_BATCH))
@@ -366,6 +425,9 @@ class MonitorModel:
         for name in TRACES:
             v.traces[name].extend(channels[name].tolist())
         v.samples += n
+        v.exp_samples += n
+        if v.sample_array:
+            v.record_samples[v.sample_array] = v.record_samples.get(v.sample_array, 0) + n
         v.sample_time = float(times[-1])
 
     def _on_named_value_float(self, v: VehicleView, msg: Any, t: float) -> None:
@@ -374,6 +436,7 @@ class MonitorModel:
         v.named[name] = value
         if name == "LEAK_D4":
             v.leak_d4 = value
+            v.operation.leak_t = int(msg.time_boot_ms) / 1000.0  # the window's firmware time
         elif name == "LEAK_DEL":
             v.leak_del = value
 
@@ -386,8 +449,17 @@ class MonitorModel:
         kind = ev.kind if ev is not None else None
         if kind in (Kind.LEAK_ALARM, Kind.LEAK_CLEARED):
             v.alarm = kind is Kind.LEAK_ALARM
+            if v.alarm:  # the LEAK_D4 of the window that raised it came just before
+                v.operation.alarm_t = v.operation.leak_t
         elif kind in (Kind.FAILSAFE, Kind.FAILSAFE_CLEARED):
             v.failsafe = kind is Kind.FAILSAFE
+        elif kind is Kind.OPERATION:
+            op = v.operation
+            op.event, op.event_t, op.event_detail = ev.subject, ev.t, ev.detail
+        elif kind is Kind.INJECTED:
+            op = v.operation
+            op.fault, op.fault_t, op.fault_detail = ev.subject, ev.t, ev.detail
+            op.faults += 1
         self.event(t, v.sysid, int(msg.severity), text)
 
 

@@ -98,7 +98,8 @@ def render(model: MonitorModel, now: float | None = None, *, width: int | None =
 
     Three tables (firmware state; gains and link health; signals with
     sparklines sized to ``width`` terminal columns) and the event pane, each
-    fitting 80 columns.
+    fitting 80 columns; with a realtime firmware among them, a fourth (operation,
+    the last injected fault and the last alarm, on the firmware's clock) after the first.
     """
     now = model.now if now is None else now
     spark = _spark_width(width)
@@ -160,7 +161,31 @@ def render(model: MonitorModel, now: float | None = None, *, width: int | None =
     if not model.events:
         lines.append("(no events)", style="dim")
     pane = Panel(lines, title=f"events ({model.events_total})", expand=False)
-    return Group(fw, ln, sig, pane)
+    ops = _operation_table(model)
+    return Group(fw, ops, ln, sig, pane) if ops is not None else Group(fw, ln, sig, pane)
+
+
+def _operation_table(model: MonitorModel) -> Table | None:
+    """Operation, fault and alarm per realtime firmware (None if none is realtime)."""
+    views = [(s, model.vehicles[s].operation) for s in sorted(model.vehicles)]
+    if not any(op.known for _, op in views):
+        return None
+    table = Table(title="operation (t: firmware clock, s)", expand=False)
+    for col, just in (("sys", "right"), ("operation", "left"), ("fault injected", "left"),
+                      ("alarm", "left")):
+        table.add_column(col, justify=just, no_wrap=True)
+    for sysid, op in views:
+        if not op.known:
+            continue
+        since = "" if op.event_t is None else f" t {op.event_t:.1f}"
+        fault = "-" if op.fault is None else f"{op.fault} {op.fault_detail} t {op.fault_t:.3f}"
+        alarm = "-"
+        if op.alarm_t is not None:
+            alarm = f"t {op.alarm_t:.3f}"
+            if op.fault_t is not None and op.alarm_t >= op.fault_t:
+                alarm += f" (+{op.alarm_t - op.fault_t:.3f})"
+        table.add_row(str(sysid), op.label + since, fault, alarm)
+    return table
 
 
 def render_text(model: MonitorModel, now: float | None = None, *, width: int = 160,

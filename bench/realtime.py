@@ -1,0 +1,189 @@
+"""Realtime benchmark: tick jitter and misses of a fwsim at work, the new loop beside the old.
+
+One run per loop (``--loop both``, the default, runs the compiled loop, then the
+older Python loop, one after the other on the same machine): a ``fwsim --clock
+realtime`` works for ``--duration`` seconds (default 600) while one gcs streams its
+full-rate telemetry (DEBUG_FLOAT_ARRAY, every tick) and sets a parameter every second
+(LKM_THR, stored with its fsync, as every set is). The compiled loop is *in operation*
+(OPS_PROFILE 3: a 5 mm sine of period 2 s) with the leak monitor watching (baseline
+captured at the start); the Python loop has no operation, so it runs one experiment of
+the same sine for the duration. The firmware prints its timing at exit.
+
+Prints ``bench: NAME = VALUE UNIT`` (``--json``: one object), the old loop's figures
+with the suffix ``_python``:
+
+* ``realtime_jitter_p99_us`` / ``realtime_jitter_max_us``: lateness of a tick's start
+  behind its deadline on CLOCK_MONOTONIC (compiled: every tick; python: the first
+  tick of each compiled chunk, as that loop measured it);
+* ``realtime_missed_ticks``: ticks that started a whole period or more late;
+* ``realtime_duration_s``: the ticks the loop ran, in seconds;
+* ``realtime_load_avg``: the machine's 1-minute load average, mean over the run (the box
+  is shared: every figure stands beside it);
+* compiled loop only: ``realtime_telemetry_latency_ms_p50`` / ``_p99`` (a sample batch's
+  last tick due -> received by the gcs), ``realtime_window_latency_ms_p50`` / ``_p99``
+  (a monitor window's end -> its LEAK_D4 received: the path an alarm takes),
+  ``realtime_samples_lost``, ``realtime_false_alarms`` (alarms in the healthy run),
+  ``realtime_param_rtt_ms_p99`` (the sets);
+* ``realtime_policy``: 1 if the loop thread got SCHED_FIFO, 0 if it ran SCHED_OTHER.
+
+Run: ``.venv/bin/python bench/realtime.py [--duration S] [--loop compiled|python|both]
+[--rt-priority N] [--rt-spin-us US] [--json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ground_station.embedded import spawn_fwsim
+from ground_station.link import connect
+from shared import events, wire
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _figures import report  # noqa: E402  (bench/ is not a package)
+
+_SUMMARY = re.compile(r"realtime: (.*)$", re.M)
+_T0 = re.compile(r"t0 (\d+) ns")
+
+
+class _Watch:
+    """What the gcs receives: sample batches and window values, timed on arrival."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.batches: list[tuple[int, int, int, float]] = []  # (array id, first and last
+        #                                                          tick, received ns)
+        self.windows: list[tuple[int, float]] = []  # (window end tick, received ns)
+        self.samples = 0
+        self.alarms = 0
+
+    def __call__(self, m) -> None:
+        now = time.monotonic_ns()
+        kind = m.get_type()
+        with self.lock:
+            if kind == "DEBUG_FLOAT_ARRAY":
+                n = int(m.data[0])
+                self.samples += n
+                first = m.time_usec // 1000
+                self.batches.append((int(m.array_id), first, first + n - 1, now))
+            elif kind == "NAMED_VALUE_FLOAT" and wire.text_field(m.name) == "LEAK_D4":
+                self.windows.append((int(m.time_boot_ms), now))
+            elif kind == "STATUSTEXT":
+                ev = events.parse(wire.text_field(m.text))
+                if ev is not None and ev.kind is events.Kind.LEAK_ALARM:
+                    self.alarms += 1
+
+
+def _latencies_ms(stamps: list[tuple[int, float]], t0_ns: int) -> np.ndarray:
+    """Received - due of each (tick, received ns), ms."""
+    if not stamps:
+        return np.full(1, np.nan)
+    a = np.asarray(stamps, dtype=np.float64)
+    return (a[:, 1] - (t0_ns + a[:, 0] * 1e6)) / 1e6
+
+
+def run_one(loop: str, duration: float, priority: int, spin_us: float) -> dict:
+    """One realtime fwsim at work for ``duration`` s; its figures (see the module doc)."""
+    extra = ["--loop", loop, "--rt-priority", str(priority), "--rt-spin-us", str(spin_us)]
+    loads, rtts = [], []
+    watch = _Watch()
+    with tempfile.TemporaryDirectory() as d:
+        fw = spawn_fwsim(sysid=1, state_dir=d, clock="realtime", extra_args=extra)
+        try:
+            with connect(connect=[fw.endpoint]) as link:
+                v = link.vehicle(timeout=30)
+                sub = link.subscribe(watch, ["DEBUG_FLOAT_ARRAY", "NAMED_VALUE_FLOAT",
+                                             "STATUSTEXT"])
+                v.set_message_interval("DEBUG_FLOAT_ARRAY", 1000)
+                run = None
+                if loop == "compiled":
+                    v.param_set("OPS_PROFILE", 3)
+                    time.sleep(3.0)  # the transient of the start out of the baseline
+                    v.leak_monitor("capture")
+                    time.sleep(3.5)
+                    with watch.lock:
+                        watch.alarms = 0
+                else:
+                    run = threading.Thread(target=v.run_experiment, args=(3, 0.005, duration),
+                                           kwargs={"timeout": duration + 60}, daemon=True)
+                    run.start()
+                start = time.monotonic()
+                n = 0
+                while time.monotonic() - start < duration:
+                    t0 = time.perf_counter()
+                    v.param_set("LKM_THR", 10.0 + 0.5 * (n % 2))
+                    rtts.append((time.perf_counter() - t0) * 1e3)
+                    if n % 10 == 0:
+                        loads.append(os.getloadavg()[0])
+                    n += 1
+                    time.sleep(max(0.0, start + n - time.monotonic()))
+                if run is not None:
+                    run.join(timeout=60)
+                sub.close()
+        finally:
+            fw.stop()  # the loop's timing summary is written at exit
+            log = fw.log()
+    m = _SUMMARY.findall(log)
+    if not m:
+        raise RuntimeError(f"fwsim --loop {loop} printed no realtime summary:\n{log[-2000:]}")
+    fig = {k: float(v) for k, v in (kv.split("=") for kv in m[-1].split())}
+    sfx = "" if loop == "compiled" else "_python"
+    out = {
+        f"realtime_jitter_p99_us{sfx}": (fig["realtime_jitter_p99_us"], "us"),
+        f"realtime_jitter_max_us{sfx}": (fig["realtime_jitter_max_us"], "us"),
+        f"realtime_missed_ticks{sfx}": (fig["realtime_missed_ticks"], "ticks"),
+        f"realtime_duration_s{sfx}": (fig["realtime_ticks"] / 1000.0, "s"),
+        f"realtime_load_avg{sfx}": (float(np.mean(loads)) if loads else os.getloadavg()[0], ""),
+        f"realtime_param_rtt_ms_p99{sfx}": (float(np.percentile(rtts, 99)), "ms"),
+    }
+    t0 = _T0.search(log)
+    if loop == "compiled" and t0:
+        t0_ns = int(t0.group(1))
+        ops = [b for b in watch.batches if b[0] == 0]
+        tel = _latencies_ms([(last, ns) for _, _, last, ns in ops], t0_ns)
+        win = _latencies_ms(watch.windows, t0_ns)
+        due = ops[-1][2] - ops[0][1] + 1 if ops else 0  # ticks from the first batch's first
+        out.update({
+            "realtime_telemetry_latency_ms_p50": (float(np.percentile(tel, 50)), "ms"),
+            "realtime_telemetry_latency_ms_p99": (float(np.percentile(tel, 99)), "ms"),
+            "realtime_window_latency_ms_p50": (float(np.percentile(win, 50)), "ms"),
+            "realtime_window_latency_ms_p99": (float(np.percentile(win, 99)), "ms"),
+            "realtime_samples_lost": (float(due - sum(b[2] - b[1] + 1 for b in ops)),
+                                      "samples"),
+            "realtime_false_alarms": (float(watch.alarms), "alarms"),
+            "realtime_policy": (1.0 if "SCHED_FIFO" in log.split("loop running:")[-1][:40]
+                                else 0.0, ""),
+        })
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=600.0, help="seconds per loop (600)")
+    ap.add_argument("--loop", choices=("compiled", "python", "both"), default="both")
+    ap.add_argument("--rt-priority", type=int, default=50,
+                    help="SCHED_FIFO priority of the compiled loop (0: normal scheduling)")
+    ap.add_argument("--rt-spin-us", type=float, default=0.0,
+                    help="us the compiled loop spins before each deadline")
+    ap.add_argument("--json", action="store_true", help="one JSON object")
+    args = ap.parse_args(argv)
+    if not 1.0 <= args.duration <= 24 * 3600:
+        ap.error(f"--duration must be 1..86400 s, got {args.duration:g}")
+    loops = ("compiled", "python") if args.loop == "both" else (args.loop,)
+    res: dict = {}
+    for loop in loops:
+        res.update(run_one(loop, args.duration, args.rt_priority, args.rt_spin_us))
+    report(res, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,40 @@
+"""bench/realtime.py runs end to end, short, and prints its figures for both loops."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.fil, pytest.mark.slow]
+
+
+def _bench():
+    path = Path(__file__).resolve().parents[1] / "bench" / "realtime.py"
+    spec = importlib.util.spec_from_file_location("bench_realtime", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_bench_realtime_short(capsys) -> None:
+    assert _bench().main(["--duration", "2", "--json"]) == 0
+    figs = {k: v["value"] for k, v in json.loads(capsys.readouterr().out).items()}
+    for sfx in ("", "_python"):
+        for name in ("realtime_jitter_p99_us", "realtime_jitter_max_us",
+                     "realtime_missed_ticks", "realtime_duration_s", "realtime_load_avg"):
+            assert name + sfx in figs, name + sfx
+        assert 0 <= figs["realtime_jitter_p99_us" + sfx] <= figs["realtime_jitter_max_us" + sfx]
+        assert figs["realtime_missed_ticks" + sfx] >= 0
+    assert figs["realtime_duration_s"] >= 2 and figs["realtime_duration_s_python"] >= 2
+    assert figs["realtime_samples_lost"] == 0  # reliable zenoh: every operation sample came
+    assert figs["realtime_false_alarms"] == 0
+    assert figs["realtime_telemetry_latency_ms_p50"] > 0
+
+
+def test_bench_realtime_refuses_a_bad_duration(capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        _bench().main(["--duration", "0"])
+    assert exc.value.code == 2 and "--duration" in capsys.readouterr().err

@@ -2,21 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
+from benches import load_bench
 
 pytestmark = [pytest.mark.fil, pytest.mark.slow]
 
 
 def _bench():
-    path = Path(__file__).resolve().parents[1] / "bench" / "realtime.py"
-    spec = importlib.util.spec_from_file_location("bench_realtime", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_bench("realtime")
 
 
 def test_bench_realtime_short(capsys) -> None:

@@ -2,21 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
+from benches import load_bench
 
 pytestmark = [pytest.mark.fil, pytest.mark.slow]
 
 
 def _bench():
-    path = Path(__file__).resolve().parents[1] / "bench" / "link.py"
-    spec = importlib.util.spec_from_file_location("bench_link", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_bench("link")
 
 
 def test_bench_link_small(capsys) -> None:

@@ -142,6 +142,12 @@ def test_an_experiment_takes_the_loop_over_and_gives_it_back(fwsim_factory):
                                    and e.subject == "variable_step"][1:], 30, "operation back")
         rec = v.fetch_record(rid)
         took = _event(link, 22, 0.0, Kind.OPERATION, "experiment")
+
+        def operation_samples_after_the_record():
+            ids = [a for a, _ in list(batches)]
+            return rid in ids and 0 in ids[ids.index(rid):]
+
+        wait_until(operation_samples_after_the_record, 30, "operation samples after the record")
         sub.close()
     # the record is the experiment only: its own ticks from 0
     assert rec.n_samples == 1000 and not rec.meta["aborted"]

@@ -221,3 +221,49 @@ def test_timing_counts_every_tick(driven):
     assert 0 < t["realtime_jitter_p50_us"] <= t["realtime_jitter_p99_us"]
     assert t["realtime_jitter_p99_us"] <= t["realtime_jitter_max_us"] + 1
     assert t["tick_busy_mean_us"] > 0 and t["tick_busy_max_us"] >= t["tick_busy_mean_us"]
+
+
+def _write_samples(loop: RealtimeLoop, first_tick: int, n: int, rid: int = 0,
+                   j0: int = 0) -> None:
+    """Rows as the kernel writes them, into the loop's real samples ring (loop not started):
+    ticks from ``first_tick``; of record ``rid`` from its tick ``j0`` (0: operation rows)."""
+    b = loop.bufs
+    head = int(b.idx[L.I_SAMPLES_HEAD])
+    for i in range(n):
+        row = b.samples[(head + i) % L.SAMPLES_CAP]
+        row[:] = 0.0
+        j = j0 + i if rid else first_tick + i
+        row[L.SM_K], row[L.SM_EXP], row[L.SM_J], row[L.SM_COL0] = first_tick + i, rid, j, j * 1e-3
+    b.idx[L.I_SAMPLES_HEAD] = head + n
+
+
+def test_the_ring_reader_wraps_and_counts_what_it_was_too_late_for():
+    loop = RealtimeLoop(ParamStore().as_dict(), priority=0)  # not started: the test writes
+    _write_samples(loop, 0, 1000)
+    out = loop.pump()
+    np.testing.assert_array_equal(out.rows[:, L.SM_K], np.arange(1000))
+    assert out.lost_rows == 0
+    # a Python side more than a whole ring behind: the oldest rows were overwritten
+    _write_samples(loop, 1000, L.SAMPLES_CAP + 500)
+    out = loop.pump()
+    assert out.lost_rows == 500 and loop.lost_rows == 500
+    np.testing.assert_array_equal(out.rows[:, L.SM_K], 1500 + np.arange(L.SAMPLES_CAP))
+
+
+def test_an_experiment_with_rows_lost_ends_aborted_and_says_so():
+    loop = RealtimeLoop(ParamStore().as_dict(), priority=0)
+    params = ParamStore().as_dict()
+    exp = LoopExperiment(loop, _setup(params, (0, 0.003, 1.0, 0.0, 0, 0, math.nan)), 3)
+    assert int(loop.bufs.idx[L.I_IN_HEAD]) == 1000  # its inputs went ahead of it
+    _write_samples(loop, 50, 100, rid=3)
+    loop.pump()
+    assert exp.tick == 100 and not exp.done
+    # its ticks 100..399 never reached Python (overwritten before it read them)
+    _write_samples(loop, 450, 100, rid=3, j0=400)
+    loop.pump()
+    # it asked the loop to stop the experiment; the loop's end event closes it
+    kinds = [int(loop.bufs.cmd[i, L.CM_KIND]) for i in range(int(loop.bufs.idx[L.I_CMD_HEAD]))]
+    assert kinds[-1] == L.C_EXP_ABORT
+    exp.end(3, 500, ABORT_USER, 0.0, 550)
+    assert exp.done and exp.aborted
+    assert exp.abort_reason.startswith("record incomplete: 300 samples lost")

@@ -106,10 +106,12 @@ class LoopExperiment(RecordColumns):
         self._fed = head + m
         b.idx[L.I_IN_HEAD] = self._fed  # after the rows (x86-64 keeps stores in order)
 
-    def take_rows(self, rows: np.ndarray, windows: np.ndarray, lost: int) -> None:
-        """This experiment's sample rows and monitor windows among those just read."""
-        if lost:
-            self._lost += lost
+    def take_rows(self, rows: np.ndarray, windows: np.ndarray) -> None:
+        """This experiment's sample rows and monitor windows among those just read.
+
+        Its rows come in tick order; a gap in its own tick numbers is rows the ring
+        lost (the Python side a whole ring behind).
+        """
         mine = rows[rows[:, L.SM_EXP] == self.record_id] if rows.size else rows
         if mine.size:
             js = mine[:, L.SM_J].astype(np.int64)
@@ -131,6 +133,12 @@ class LoopExperiment(RecordColumns):
         if record_id != self.record_id or self._end is not None:
             return
         self._end = (int(ticks), int(code), float(e_r))
+        if self._ticks < ticks:  # its last rows were written before this event: lost
+            self._lost += int(ticks) - self._ticks
+            if not self._abort_request:
+                self._abort_request = (f"record incomplete: {self._lost} samples lost (the "
+                                       "firmware's Python side fell a whole samples ring "
+                                       "behind)")
         self.start_tick = int(k) - int(ticks)
         self.x0 = self._loop.bufs.x_start.copy()  # written at the start, before this event
         if code == ABORT_USER:

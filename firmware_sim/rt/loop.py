@@ -317,7 +317,7 @@ class RealtimeLoop:
         self.lost_rows += lost
         exp = self.experiment
         if exp is not None:
-            exp.take_rows(rows, windows, lost)
+            exp.take_rows(rows, windows)
         ops = rows[rows[:, L.SM_EXP] == 0] if rows.size else rows
         out = Pumped(ops, [(int(w[L.WN_K]), float(w[L.WN_RMS])) for w in windows
                            if w[L.WN_EXP] == 0], lost_rows=lost)

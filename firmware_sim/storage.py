@@ -81,6 +81,7 @@ class StateDir:
     def __init__(self, root: str | Path) -> None:
         self.root = Path(root)
         self.records_dir = self.root / "records"
+        self._next_id: int | None = None  # next record id, once the folder was listed
         try:
             self.records_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -180,11 +181,14 @@ class StateDir:
         return sorted(ids)
 
     def next_record_id(self) -> int:
-        ids = self.record_ids()
-        return (ids[-1] + 1) if ids else 1
+        if self._next_id is None:  # listed once: a design's 200 records took 1 ms a run
+            ids = self.record_ids()
+            self._next_id = (ids[-1] + 1) if ids else 1
+        return self._next_id
 
     def save_record_bytes(self, record_id: int, data: bytes) -> None:
         atomic_write(self.record_path(record_id), data)
+        self._next_id = max(self.next_record_id(), int(record_id) + 1)
 
     def load_record_bytes(self, record_id: int) -> bytes:
         try:
@@ -195,3 +199,4 @@ class StateDir:
     def erase_records(self) -> None:
         for rid in self.record_ids():
             self.record_path(rid).unlink(missing_ok=True)
+        self._next_id = None

@@ -21,7 +21,8 @@ protocol; docs/records.md has the same table)::
                  bytes of the doubles, then all second bytes..., then zlib-deflated;
                  codec 2: blocks, each u32 LE rows, u32 LE length, then codec 1's
                  shuffle + zlib of those rows of every column, column after column;
-                 the blocks hold :data:`BLOCK_ROWS` rows each but the last)
+                 the blocks hold :data:`BLOCK_ROWS` rows each but the last; a
+                 reader takes blocks of any length)
     end-4  4     u32 LE  CRC-32 (zlib) of every byte before it
 
 Byte shuffling groups the slowly varying exponent bytes together, which is
@@ -66,8 +67,11 @@ MAGIC = b"FWREC\x00\x01\x00"
 _CODEC_RAW = 0
 _CODEC_SHUFFLE_ZLIB = 1
 _CODEC_BLOCKS = 2
-#: rows per block of codec 2 (4096 rows of 11 columns: 360 kB before deflating)
-BLOCK_ROWS = 4096
+#: rows per block of codec 2 (1024 rows of 11 columns: 90 kB before deflating). The
+#: firmware deflates the last, partial block after the run's last tick, so small blocks
+#: keep that short (most design runs are 1.5-8 s); they cost ~10 % in size against one
+#: stream (a 60 s record: 1.20 MB against 1.09)
+BLOCK_ROWS = 1024
 #: zlib level: 1 deflates a 60 s record in ~30 ms instead of ~50, for 5 % more bytes
 _LEVEL = 1
 _BLOCK_HEAD = struct.Struct("<II")

@@ -182,9 +182,15 @@ def main(argv: list[str] | None = None) -> int:
     links = []
     try:
         if not args.no_zenoh:
+            def waiting(why: str) -> None:
+                # isolated: not ready, and say why (the router down, or not admitting us)
+                print(f"fwsim {args.sysid} waiting: not connected: {why}; retrying",
+                      flush=True)
+                log(f"not connected: {why}; retrying")
+
             session = transport.open_zenoh(
-                connect=args.connect, listen=args.listen, config_file=args.zenoh_config
-            )
+                connect=args.connect, listen=args.listen, config_file=args.zenoh_config,
+                on_wait=waiting)
             links.append(transport.FirmwareZenoh(session, args.sysid))
         for conn in args.mavlink:
             links.append(transport.MavlinkTransport(

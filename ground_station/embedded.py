@@ -92,6 +92,8 @@ def spawn_fwsim(
     default_discovery: bool = False,
     env: dict | None = None,
     ready_timeout: float = _READY_TIMEOUT,
+    connect: str | None = None,
+    prefix: Sequence[str] = (),
 ) -> FwsimHandle:
     """Start fwsim and wait for its ready line (no cleanup: see :func:`start_fwsim`).
 
@@ -100,7 +102,9 @@ def spawn_fwsim(
     ``default_discovery=True`` gives no zenoh endpoint at all (the loopback hub
     discovery, ``$FWSIM_ZENOH_HUB``), and ``endpoint`` is then the hub's.
     ``ready_timeout`` bounds the wait for the ready line (longer once a realtime
-    fwsim says it is loading its engine).
+    fwsim says it is loading its engine). ``connect`` makes it ``--connect`` there
+    instead of listening (a client of that router). ``prefix`` runs it under another
+    program (``ip netns exec NS``: a firmware on another "host").
     """
     from shared.transport import hub_endpoint
 
@@ -111,6 +115,9 @@ def spawn_fwsim(
         args.append("--no-zenoh")
     elif default_discovery:
         endpoint = (env or {}).get("FWSIM_ZENOH_HUB") or hub_endpoint()
+    elif connect is not None:
+        endpoint = connect
+        args += ["--connect", connect]
     else:
         endpoint = f"tcp/127.0.0.1:{port or free_port()}"
         args += ["--listen", endpoint]
@@ -123,7 +130,7 @@ def spawn_fwsim(
     Path(state_dir).mkdir(parents=True, exist_ok=True)
     with open(log_path, "ab") as log:
         proc = subprocess.Popen(
-            args, stdout=subprocess.PIPE, stderr=log, text=True,
+            [*prefix, *args], stdout=subprocess.PIPE, stderr=log, text=True,
             env={**os.environ, **(env or {})},
         )
     line = _ready_line(proc, log_path, ready_timeout)
@@ -141,6 +148,7 @@ def _ready_line(proc: subprocess.Popen, log_path: Path, timeout: float) -> str:
     fd = proc.stdout.fileno()
     deadline = time.monotonic() + timeout
     pending = b""
+    said = ""  # its last line that was not the ready line (e.g. why it waits)
     while time.monotonic() < deadline:
         ready, _, _ = select.select([fd], [], [], 0.1)
         if ready:
@@ -153,13 +161,14 @@ def _ready_line(proc: subprocess.Popen, log_path: Path, timeout: float) -> str:
                     return text
                 if " loading:" in text:
                     deadline = max(deadline, time.monotonic() + _LOADING_TIMEOUT)
+                said = text or said
             if chunk:
                 continue
         if proc.poll() is not None:
             err = log_path.read_text(errors="replace")[-2000:]
             raise LinkError(f"fwsim exited with {proc.returncode} before ready: {err.strip()}")
     proc.kill()
-    raise LinkError(f"fwsim not ready within {timeout:g} s")
+    raise LinkError(f"fwsim not ready within {timeout:g} s" + (f": {said}" if said else ""))
 
 
 @contextlib.contextmanager

@@ -39,13 +39,15 @@ from collections.abc import Callable, Sequence
 
 import zenoh
 
-from shared import wire
+from shared import reachability, wire
 
 __all__ = [
     "DEFAULT_HUB",
     "hub_endpoint",
     "zenoh_config",
     "open_zenoh",
+    "connected",
+    "isolation_reason",
     "Transport",
     "FirmwareZenoh",
     "GcsZenoh",
@@ -65,7 +67,7 @@ def hub_endpoint() -> str:
     return os.environ.get("FWSIM_ZENOH_HUB", DEFAULT_HUB)
 
 
-def _base_config(config_file: str | None) -> zenoh.Config:
+def _base_config(config_file: str | None, mode: str) -> zenoh.Config:
     if config_file:
         try:
             conf = zenoh.Config.from_file(str(config_file))
@@ -73,7 +75,7 @@ def _base_config(config_file: str | None) -> zenoh.Config:
             raise ValueError(f"cannot load zenoh config {config_file!r}: {exc}") from exc
     else:
         conf = zenoh.Config()
-        conf.insert_json5("mode", json.dumps("peer"))
+        conf.insert_json5("mode", json.dumps(mode))
     return conf
 
 
@@ -86,9 +88,17 @@ def zenoh_config(
     """Build a zenoh Config from the link options (no default discovery here).
 
     ``connect``/``listen`` endpoints override those of ``config_file``.
-    Multicast scouting is switched off unless the file asks for it.
+    Multicast scouting is switched off unless the file asks for it. Without a file,
+    one ``connect`` endpoint alone opens a *client* session: it reaches everything
+    through what it connects to (a router relays between its clients; a fwsim serves
+    its own), where a peer would try to reach the other peers directly at locators
+    that need not be routable from its host (issue 13: the multi-host recipe failed).
+    ``listen``, or several ``connect`` endpoints (a client keeps one connection), make
+    it a peer. A file's mode is the file's (zenoh's default: peer): give ``mode:
+    "client"`` in it to reach a router (docs/security.md).
     """
-    conf = _base_config(config_file)
+    client = bool(connect) and len(connect) == 1 and not listen
+    conf = _base_config(config_file, "client" if client else "peer")
     if not config_file:
         conf.insert_json5("scouting/multicast/enabled", "false")
     if connect:
@@ -103,22 +113,48 @@ def open_zenoh(
     connect: Sequence[str] | None = None,
     listen: Sequence[str] | None = None,
     config_file: str | None = None,
+    on_wait: Callable[[str], None] | None = None,
 ) -> zenoh.Session:
     """Open a zenoh session; with no option at all, use the default discovery.
+
+    Parameters
+    ----------
+    connect, listen, config_file
+        The link options (:func:`zenoh_config`).
+    on_wait : callable, optional
+        Given (a firmware), the session is not given up when its endpoints do not
+        admit it: ``on_wait(why)`` is called with the reason (:mod:`shared.reachability`)
+        and the session waits until they do (a client retries, zenoh's back-off), or,
+        a peer, until it is connected to someone. Without it (a ground-station
+        command) that is an error at once.
 
     Raises
     ------
     ValueError
-        For a bad config file or endpoint, with zenoh's reason.
+        For a bad config file or endpoint, or endpoints that do not admit the session,
+        with what is wrong: nothing listening, host unreachable, credentials refused.
     """
     if connect or listen or config_file:
+        conf = zenoh_config(connect=connect, listen=listen, config_file=config_file)
+        endpoints = reachability.connect_endpoints(conf)
         try:
-            return zenoh.open(zenoh_config(connect=connect, listen=listen, config_file=config_file))
+            session = zenoh.open(conf)
         except zenoh.ZError as exc:
-            raise ValueError(
-                f"cannot open zenoh session (connect={list(connect or [])}, "
-                f"listen={list(listen or [])}, config={config_file!r}): {exc}"
-            ) from exc
+            why = _why_not(conf, endpoints, exc)
+            if on_wait is None or not endpoints:
+                raise ValueError(f"cannot open zenoh session: {why}") from exc
+            on_wait(why)
+            conf.insert_json5("connect/timeout_ms", "-1")  # retry until admitted
+            try:
+                return zenoh.open(conf)
+            except zenoh.ZError as exc2:
+                raise ValueError(f"cannot open zenoh session: {_why_not(conf, endpoints, exc2)}"
+                                 ) from exc2
+        if on_wait is not None and endpoints and not _connected(session, 3.0):
+            # a peer opens alone when nobody admits it: it must not pass for connected
+            on_wait(_why_not(conf, endpoints, None))
+            _connected(session, None)
+        return session
     hub = hub_endpoint()
     try:
         return zenoh.open(zenoh_config(listen=[hub]))
@@ -129,6 +165,33 @@ def open_zenoh(
         return zenoh.open(zenoh_config(listen=[f"tcp/{host}:0"], connect=[hub]))
     except zenoh.ZError as exc:
         raise ValueError(f"cannot join the zenoh hub {hub}: {exc}") from exc
+
+
+def _why_not(conf: zenoh.Config, endpoints: list[str], exc: Exception | None) -> str:
+    """What is wrong with ``endpoints``, and zenoh's own words when it said any."""
+    why = reachability.diagnose(endpoints, credentials=reachability.has_credentials(conf))
+    return why + (f" (zenoh: {str(exc).split(' at ', 1)[0]})" if exc is not None else "")
+
+
+def isolation_reason(conf: zenoh.Config) -> str:
+    """Why a session opened with ``conf`` may be connected to nobody (its endpoints probed)."""
+    return _why_not(conf, reachability.connect_endpoints(conf), None)
+
+
+def connected(session: zenoh.Session) -> bool:
+    """True when the session has a router or a peer (it is not alone)."""
+    info = session.info
+    return bool(info.routers_zid() or info.peers_zid())
+
+
+def _connected(session: zenoh.Session, timeout: float | None) -> bool:
+    """Wait until :func:`connected` (``timeout`` None: for ever); whether it is."""
+    deadline = None if timeout is None else time.monotonic() + timeout
+    while not connected(session):
+        if deadline is not None and time.monotonic() > deadline:
+            return False
+        time.sleep(0.1)
+    return True
 
 
 def _publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:

@@ -37,11 +37,13 @@ def fwsim_factory(tmp_path) -> Iterator:
     def start(sysid: int = 1, clock: str = "lockstep", extra_args=(), signing_key_file=None,
               state_dir=None, zenoh: bool = True, port: int | None = None,
               default_discovery: bool = False, env: dict | None = None,
-              ready_timeout: float | None = None) -> FwsimHandle:
+              ready_timeout: float | None = None, connect: str | None = None,
+              prefix=()) -> FwsimHandle:
         if state_dir is None:
             state_dir = tempfile.mkdtemp(prefix=f"fwsim{sysid}-", dir=tmp_path)
             dirs.append(state_dir)
         more = {} if ready_timeout is None else {"ready_timeout": ready_timeout}
+        more.update(connect=connect, prefix=tuple(prefix))
         h = spawn_fwsim(sysid=sysid, state_dir=state_dir, clock=clock, extra_args=extra_args,
                         signing_key_file=signing_key_file, zenoh=zenoh, port=port,
                         default_discovery=default_discovery, env=env, **more)

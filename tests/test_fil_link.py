@@ -16,7 +16,7 @@ from waiting import wait_until
 
 from firmware_sim.node import SYS_STATUS_NO_FAULT, SYS_STATUS_PRESENT
 from ground_station.embedded import free_port
-from ground_station.errors import RejectedError
+from ground_station.errors import LinkError, RejectedError
 from ground_station.link import connect
 from shared import wire
 from shared.signing import enable_signing, key_from_passphrase
@@ -261,9 +261,9 @@ def test_cli_embedded_run_params_and_tlog(tmp_path) -> None:
 def test_cli_errors_are_clear(tmp_path) -> None:
     done = _gcs("--embedded", "params", "get", "NO_SUCH")
     assert done.returncode == 2 and "unknown parameter 'NO_SUCH'" in done.stderr
-    done = _gcs("params", "list", "--connect", f"tcp/127.0.0.1:{free_port()}",
-                "--timeout", "1")
-    assert done.returncode == 2 and "no answer from any firmware" in done.stderr
+    port = free_port()
+    done = _gcs("params", "list", "--connect", f"tcp/127.0.0.1:{port}", "--timeout", "1")
+    assert done.returncode == 2 and f"nothing listens at tcp/127.0.0.1:{port}" in done.stderr
     done = _gcs("run", "step", "--out", str(tmp_path / "x.txt"))
     assert done.returncode == 2 and ".csv or .npz" in done.stderr
     # a safety abort exits 2 with the reason, and keeps the partial record for diagnosis
@@ -315,11 +315,23 @@ def test_router_with_auth_admits_listed_users_only(fwsim_factory, tmp_path) -> N
         done = _gcs("--zenoh-config", str(conf["good"]), "params", "get", "OUST_M", "--json")
         assert done.returncode == 0, done.stderr
         assert json.loads(done.stdout)["sysid"] == 22
+        # issue 13: a wrong password, no credentials, and no router each say so (all
+        # three read 'Unable to connect' with 'connect=[]' though the file named one)
         done = _gcs("--zenoh-config", str(conf["bad"]), "--timeout", "3", "params", "list")
         assert done.returncode == 2 and "cannot open zenoh session" in done.stderr
+        assert f"{ep} accepts connections but refused the zenoh session: authentication " \
+            "failed" in done.stderr, done.stderr
+        done = _gcs("--connect", ep, "--timeout", "3", "params", "list")
+        assert done.returncode == 2 and "it wants credentials" in done.stderr, done.stderr
+        # a peer-mode fwsim without credentials is not 'ready': it says why it waits
+        with pytest.raises(LinkError, match=r"waiting: not connected: .*wants credentials"):
+            fwsim_factory(sysid=23, extra_args=["--connect", ep], port=free_port(),
+                          ready_timeout=8.0)
     finally:
         router.terminate()
         router.wait(timeout=10)
+    done = _gcs("--zenoh-config", str(conf["good"]), "--timeout", "3", "params", "list")
+    assert done.returncode == 2 and f"nothing listens at {ep}" in done.stderr, done.stderr
 
 
 _EDGE_FLOATS = [0.0, -0.0, 1.0, -1.0, 1e30, -1e30, float("nan"), float("inf"), float("-inf"),

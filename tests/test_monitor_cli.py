@@ -179,6 +179,7 @@ def _without_clock(snapshot: dict) -> dict:
     for v in snap["vehicles"]:
         v["link"].pop("frames_per_s")
         v["link"].pop("age_s")
+        v["link"].pop("state")  # ok / lost: from the age
     return snap
 
 
@@ -446,13 +447,16 @@ def test_monitor_hearing_no_firmware_exits_2_with_one_line() -> None:
 
     from ground_station.embedded import free_port
 
-    # nothing listens there: the watch ends after --duration; it once exited 0 (a note)
+    # nothing listens there: it once exited 0 (a note); a client session (one --connect)
+    # now says at once that nothing listens at that endpoint (issue 13)
+    port = free_port()
     done = subprocess.run(
         [sys.executable, "-m", "ground_station.cli", "monitor", "--duration", "1", "--json",
-         "--connect", f"tcp/127.0.0.1:{free_port()}"],
+         "--connect", f"tcp/127.0.0.1:{port}"],
         capture_output=True, text=True, timeout=60)
     assert done.returncode == 2, done.stderr
-    assert done.stderr.startswith("gcs monitor: error: no firmware heard on")
+    assert done.stderr.startswith("gcs monitor: error: cannot open zenoh session: nothing "
+                                  f"listens at tcp/127.0.0.1:{port}"), done.stderr
     assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
     # the JSON stream up to then is still there for whoever reads it
     assert all(json.loads(line)["vehicles"] == [] for line in done.stdout.splitlines())

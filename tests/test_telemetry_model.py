@@ -184,6 +184,22 @@ def test_failsafe_from_heartbeat_state_makes_events():
     assert [e.text for e in model.events] == ["failsafe entered", "failsafe cleared"]
 
 
+def test_a_silent_firmware_shows_link_lost_not_a_stale_ok():
+    """Issue 13: after a router died, the screen went on showing the last 'ok'."""
+    fw = Firmware(9)
+    model = MonitorModel()
+    t = feed(model, fw.msgs(fw.heartbeat(M.MAV_STATE_ACTIVE)))
+    fresh = model.snapshot(now=t + 1.0)["vehicles"][0]["link"]
+    assert fresh["state"] == "ok" and "LINK LOST" not in render_text(model, t + 1.0)
+    late = t + monitor.LINK_LOST_S + 0.5
+    assert model.snapshot(now=late)["vehicles"][0]["link"]["state"] == "lost"
+    screen = render_text(model, late)
+    row = next(ln for ln in screen.splitlines() if "LINK LOST" in ln)
+    assert "LINK LOST 4 s" in row and " ok " not in row and "?" in row
+    feed(model, fw.msgs(fw.heartbeat(M.MAV_STATE_ACTIVE)), t0=late)  # back
+    assert model.snapshot(now=late + 0.1)["vehicles"][0]["link"]["state"] == "ok"
+
+
 def test_experiment_progress_from_command_acks():
     fw = Firmware(1)
     model = MonitorModel()

@@ -100,6 +100,9 @@ class Link:
         self.heartbeat_enabled = heartbeat
         #: sysid that :meth:`vehicle` picks when called without one (``--sysid``)
         self.default_sysid: int | None = None
+        #: the zenoh config of explicit endpoints (:func:`connect`), to say why a session
+        #: connected to nobody is alone
+        self.zenoh_conf = None
         #: seconds :meth:`vehicle` waits when called without a timeout (``--timeout``)
         self.default_timeout = 10.0
         #: clock of the firmware, as the user said (``--clock``); informational
@@ -327,6 +330,11 @@ class Link:
             if time.monotonic() > deadline:
                 want = "any firmware" if sysid is None else f"firmware sysid {sysid}"
                 hint = f"; seen: {v}" if v else ""
+                if self._session is not None and not _transport.connected(self._session):
+                    # a peer nobody admitted: say that, not only that no firmware spoke
+                    why = ("no endpoint was given to connect to" if self.zenoh_conf is None
+                           else _transport.isolation_reason(self.zenoh_conf))
+                    hint += f"; this zenoh session is connected to nobody: {why}"
                 raise LinkError(
                     f"no answer from {want} on {self.transport.name} within {timeout:g} s"
                     f"{hint} (is fwsim running? same --connect/--listen/--mavlink?)"
@@ -461,5 +469,8 @@ def connect(
             writer.close()
         raise GcsError(str(exc)) from exc
     link = Link(t, session=session, key=key, tlog=writer, heartbeat=heartbeat, compid=compid)
+    if session is not None and (connect or zenoh_config):
+        link.zenoh_conf = _transport.zenoh_config(
+            connect=as_list(connect), listen=as_list(listen), config_file=zenoh_config)
     link.default_timeout = float(timeout)
     return link

@@ -15,6 +15,7 @@ from shared.events import Kind
 __all__ = [
     "CTL_MODES",
     "Event",
+    "LINK_LOST_S",
     "LinkHealth",
     "MAV_STATES",
     "MonitorModel",
@@ -48,6 +49,10 @@ SEVERITIES = {
 
 #: traces kept per firmware (the sample-batch channels)
 TRACES = wire.SAMPLE_CHANNELS
+
+#: s without any frame from a firmware after which its link is shown *lost*: its
+#: 1 Hz HEARTBEAT and SYS_STATUS missed three times (the link client's alive window)
+LINK_LOST_S = 3.5
 
 
 
@@ -219,6 +224,11 @@ class VehicleView:
     def gains(self) -> list[float | None]:
         return [self.params.get(name) for name in GAIN_PARAMS]
 
+    def link_lost(self, now: float) -> bool:
+        """True when nothing came from this firmware for :data:`LINK_LOST_S` s: what was
+        last shown of it (state, alarm, failsafe) is no longer known to hold."""
+        return not now - self.last_seen <= LINK_LOST_S
+
     def last(self, name: str) -> float | None:
         trace = self.traces[name]
         return float(trace[-1]) if trace else None
@@ -259,6 +269,7 @@ class VehicleView:
                 else 1e3 * self.health.latency_s,
                 "rtt_ms": None if self.health.rtt_s is None else 1e3 * self.health.rtt_s,
                 "age_s": now - self.last_seen,
+                "state": "lost" if self.link_lost(now) else "ok",
             },
         }
 

@@ -125,12 +125,18 @@ def render(model: MonitorModel, now: float | None = None, *, width: int | None =
             exp = f"running {v.exp_progress:.0f}%"
         elif v.exp_state == "done" and v.exp_record is not None:
             exp = f"done #{v.exp_record}"
-        fw.add_row(
-            str(sysid), f"{v.ctl_mode} {v.state}", exp,
-            _fmt(v.leak_d4, 1e6, 2), _fmt(v.leak_del, 1.0, 1),
-            Text("ALARM", style="bold red") if v.alarm else Text("ok", style="green"),
-            Text("FAILSAFE", style="bold red") if v.failsafe else Text("ok", style="green"),
-        )
+        if v.link_lost(now):
+            # an outage (a dead router, a dead firmware) must not read as a stale "ok"
+            lost = Text(f"LINK LOST {j['link']['age_s']:.0f} s", style="bold red")
+            fw.add_row(str(sysid), lost, exp, _fmt(v.leak_d4, 1e6, 2),
+                       _fmt(v.leak_del, 1.0, 1), Text("?", style="dim"), Text("?", style="dim"))
+        else:
+            fw.add_row(
+                str(sysid), f"{v.ctl_mode} {v.state}", exp,
+                _fmt(v.leak_d4, 1e6, 2), _fmt(v.leak_del, 1.0, 1),
+                Text("ALARM", style="bold red") if v.alarm else Text("ok", style="green"),
+                Text("FAILSAFE", style="bold red") if v.failsafe else Text("ok", style="green"),
+            )
         lat = j["link"]["latency_ms"]
         ln.add_row(
             str(sysid), _gains_text(v.gains), f"{j['link']['frames_per_s']:.0f}",

@@ -1,0 +1,83 @@
+"""Why a zenoh endpoint does not answer: nothing there, a dead host, or refused credentials.
+
+zenoh says "Unable to connect to any of [...]" whether nothing listens at an endpoint
+or a router there refused the session (a wrong password, or none where ``gcs router
+--auth`` wants one), and a peer that nobody admits opens its session anyway and stays
+alone (issue 13, finding 6). :func:`diagnose` tells these apart with a plain TCP
+connection to each endpoint (to loopback or the endpoint's own host only): refused =
+nothing listens; no answer = host down or unreachable; accepted = something listens and
+refused the zenoh session, so the credentials are the likely reason.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+
+__all__ = ["connect_endpoints", "diagnose", "has_credentials"]
+
+
+def connect_endpoints(conf) -> list[str]:
+    """The ``connect/endpoints`` of a zenoh Config (a list, or per mode: all of them)."""
+    raw = json.loads(conf.get_json("connect/endpoints") or "[]") or []
+    if isinstance(raw, dict):
+        return [ep for eps in raw.values() for ep in (eps or [])]
+    return [str(ep) for ep in raw]
+
+
+def has_credentials(conf) -> bool:
+    """True when a zenoh Config gives a usrpwd user."""
+    return json.loads(conf.get_json("transport/auth/usrpwd/user") or "null") is not None
+
+
+def _host_port(endpoint: str) -> tuple[str, int] | None:
+    proto, _, address = endpoint.partition("/")
+    if proto not in ("tcp", "tls") or not address:
+        return None
+    address = address.split("?", 1)[0].split("#", 1)[0]
+    host, _, port = address.rpartition(":")
+    try:
+        return host.strip("[]"), int(port)
+    except ValueError:
+        return None
+
+
+def diagnose(endpoints: list[str], *, credentials: bool, timeout: float = 2.0) -> str:
+    """One sentence per endpoint saying why it gave no zenoh session.
+
+    Parameters
+    ----------
+    endpoints : list of str
+        The zenoh endpoints that were to be connected to.
+    credentials : bool
+        Whether the session gave a user and password (changes what a refusal means).
+    timeout : float
+        Seconds to wait for each TCP connection.
+    """
+    if not endpoints:
+        return "no endpoint to connect to was given"
+    out = []
+    for ep in endpoints:
+        where = _host_port(ep)
+        if where is None:
+            out.append(f"{ep}: not a TCP endpoint, cannot be probed")
+            continue
+        try:
+            with socket.create_connection(where, timeout=timeout):
+                pass
+        except ConnectionRefusedError:
+            out.append(f"nothing listens at {ep} (is `gcs router` or the fwsim running "
+                       f"there, on that port?)")
+            continue
+        except OSError as exc:
+            why = exc.strerror or "no answer"
+            out.append(f"{ep} does not answer ({why}: host down or unreachable)")
+            continue
+        if credentials:
+            out.append(f"{ep} accepts connections but refused the zenoh session: "
+                       f"authentication failed (wrong user or password in the zenoh config?)")
+        else:
+            out.append(f"{ep} accepts connections but refused the zenoh session: it wants "
+                       f"credentials (a router started with --auth): give transport/auth/"
+                       f"usrpwd user and password in a --zenoh-config (docs/security.md)")
+    return "; ".join(out)

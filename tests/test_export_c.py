@@ -367,7 +367,7 @@ def test_cli_design_json_and_what_json_says(tmp_path, capsys):
     (["--mode", "pid", "--prefilter", "2", "--poles", "-3"], "PF_P1: -3 out of range"),
     (["--gains", "1", "2", "3", "0.5", "0.5", "--mode", "qft"], "takes no gains"),
     (["--wb", "0.1", "--timeout", "1"], "--wb apply to --design, --gains or --mode"),
-    (["--connect", "tcp/127.0.0.1:9", "--timeout", "1"], "no answer from any firmware"),
+    (["--connect", "tcp/127.0.0.1:9", "--timeout", "1"], "nothing listens at tcp/127.0.0.1:9"),
 ])
 def test_cli_bad_input_is_one_clear_line(argv, expected, tmp_path, capsys):
     rc, out, err = _main(["export", "c", "--out", str(tmp_path / "x"), *argv], capsys)

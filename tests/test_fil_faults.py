@@ -15,6 +15,7 @@ import sys
 
 import faultrelay
 import pytest
+from faultmatrix import run_cell
 from waiting import wait_until
 
 from ground_station.errors import LinkError
@@ -148,3 +149,25 @@ def test_a_record_made_for_another_request_is_refused(fwsim) -> None:
         with pytest.raises(LinkError, match=f"record {rid} is not the one asked for"):
             va.fetch_record(rid)
         assert vb.fetch_record(rid).meta["seed"] == 2  # B's own is B's
+
+
+@pytest.mark.parametrize("loss", [0.0, 0.1, 0.3])
+def test_no_wrong_answer_at_any_loss(udp_fwsim, relay_factory, loss) -> None:
+    """The matrix: params list, set, run and record download through the relay at 0, 10
+    and 30 % loss each way with 50 ms delay (plus jitter, reordering, duplicates). Every
+    command gives the right result, checked against the firmware's own files, or a
+    true error; never a wrong answer (tests/faultmatrix.py judges)."""
+    relay = relay_factory(udp_fwsim.port, loss=loss, delay=0.05, jitter=0.01,
+                          reorder=loss / 3, duplicate=loss / 6, seed=int(loss * 100))
+    with connect(mavlink=relay.endpoint) as link:
+        v = link.vehicle(timeout=30)
+        outcomes = run_cell(v, udp_fwsim.state_dir, reps=2, seed=int(loss * 100))
+    counters = relay.stop()
+    wrong = [o for o in outcomes if o.verdict == "wrong"]
+    assert not wrong, wrong
+    ok = sum(o.verdict == "ok" for o in outcomes)
+    assert ok >= len(outcomes) - 2, outcomes  # errors are true, and rare
+    if loss:
+        assert counters["up"]["dropped"] > 0 and counters["down"]["dropped"] > 0
+    print(f"loss {loss:.0%}: " + ", ".join(f"{o.command} {o.verdict} {o.seconds:.2f} s"
+                                           for o in outcomes))

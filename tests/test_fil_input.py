@@ -17,7 +17,7 @@ import zenoh
 from waiting import wait_until
 
 from firmware_sim.node import Node
-from firmware_sim.node.inbox import BUDGET_BYTES
+from firmware_sim.node.inbox import BUDGET_BYTES, QUEUE_BYTES
 from firmware_sim.storage import StateDir
 from shared import wire
 from shared.transport import Transport
@@ -70,14 +70,14 @@ class _Loopback(Transport):
 
 
 def test_good_frames_are_answered_after_one_garbage_payload_at_most(tmp_path) -> None:
-    """200 garbage payloads from one sender are queued before one good request from
-    another: the loop answers the request in its second service at the latest (the
+    """60 garbage payloads (960 kB) from one sender are queued before one good request
+    from another: the loop answers the request in its second service at the latest (the
     senders take turns, one payload each), and is woken again for the rest."""
     node = Node(1, StateDir(tmp_path))
     via = _Loopback()
     node.add_transport(via)
     crafted = b"\xfe\x00" * 8000  # every other byte a plausible MAVLink 1 header
-    for _ in range(200):
+    for _ in range(60):
         via.push(crafted, "udp:10.0.0.9:4000")
     mav = wire.new_mav(255, 190)
     via.push(mav.param_request_read_encode(1, 1, b"FOPID_KP", -1).pack(mav), "udp:10.0.0.1:5000")
@@ -98,7 +98,20 @@ def test_good_frames_are_answered_after_one_garbage_payload_at_most(tmp_path) ->
     assert node._readers[id(via)].junk_bytes <= 2 * max(BUDGET_BYTES, len(crafted))
     while node.inbox.pending:
         node.service()
-    assert node._readers[id(via)].junk_bytes == 200 * len(crafted)
+    assert node._readers[id(via)].junk_bytes == 60 * len(crafted)
+    assert node.inbox.overflow == 0
+
+
+def test_a_sender_queue_is_bounded_in_bytes_and_the_rest_counted(tmp_path) -> None:
+    node = Node(1, StateDir(tmp_path))
+    via = _Loopback()
+    node.add_transport(via)
+    chunk = b"\x00" * 16000
+    for _ in range(100):  # 1.6 MB from one sender: beyond QUEUE_BYTES
+        via.push(chunk, "udp:10.0.0.9:4000")
+    assert node.inbox.overflow == 100 - QUEUE_BYTES // len(chunk)
+    mav = wire.new_mav(255, 190)  # another sender still gets in
+    assert node.inbox.put(mav.heartbeat_encode(6, 8, 0, 0, 4).pack(mav), via, "udp:b")
 
 
 def test_oversize_payloads_are_dropped_unread_and_counted(tmp_path) -> None:

@@ -32,7 +32,10 @@ def _stored(fw) -> dict:
 
 
 def test_overrides_are_live_only_and_end_back_at_the_store(fwsim) -> None:
-    with connect(connect=[fwsim.endpoint]) as a, connect(connect=[fwsim.endpoint]) as b:
+    # two stations on one firmware: distinct compids, or their COMMAND_ACKs (OVERRIDES
+    # from both) cannot be told apart (docs/link.md)
+    with connect(connect=[fwsim.endpoint]) as a, \
+            connect(connect=[fwsim.endpoint], compid=191) as b:
         va, vb = a.vehicle(), b.vehicle()
         va.param_set("SIM_KEXT", 120e3)  # stored: no session yet
         va.begin_overrides()

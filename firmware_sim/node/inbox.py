@@ -7,8 +7,9 @@ hurting anyone else (issue 13: one 1 MB put froze the firmware for > 8 s):
 * a payload larger than :data:`shared.wire.MAX_INBOUND_PAYLOAD` is dropped at once,
   unread, and counted (``oversize``);
 * each sender (transport + link identity, ``shared.transport.Transport``) has its
-  own queue of at most :data:`QUEUE_LIMIT` payloads (more are dropped and counted,
-  ``overflow``), and :meth:`take` serves the queues in turn, one payload each, so
+  own queue of at most :data:`QUEUE_BYTES` (all queues together :data:`TOTAL_BYTES`;
+  beyond, new payloads are dropped and counted, ``overflow``), and :meth:`take` serves
+  the queues in turn, one payload each, so
   a good frame waits behind at most one payload of each other sender, however many
   a flooding sender has queued;
 * :meth:`take` stops once it has handed out :data:`BUDGET_BYTES` (at least one
@@ -27,10 +28,14 @@ from typing import Any
 
 from shared import wire
 
-__all__ = ["Inbox", "QUEUE_LIMIT", "BUDGET_BYTES"]
+__all__ = ["Inbox", "QUEUE_BYTES", "TOTAL_BYTES", "BUDGET_BYTES"]
 
-#: payloads a sender may have waiting; beyond that its new ones are dropped
-QUEUE_LIMIT = 256
+#: bytes a sender may have waiting (64 maximal payloads); beyond that its new ones are
+#: dropped. Bytes, not payloads: a burst of small frames is a normal client's
+QUEUE_BYTES = 1 << 20
+#: bytes all senders together may have waiting (memory is bounded whatever the number
+#: of senders, whose identities anyone may invent)
+TOTAL_BYTES = 8 << 20
 #: bytes handed to the parser per :meth:`Inbox.take` (one service of the loop)
 BUDGET_BYTES = 4096
 
@@ -44,6 +49,8 @@ class Inbox:
             collections.OrderedDict()
         self.oversize = 0
         self.overflow = 0
+        self._bytes: dict[tuple, int] = {}
+        self._total = 0
 
     def put(self, data: bytes, via: Any, sender: str | None, whole: bool = True) -> bool:
         """Queue one payload; False when it was dropped (too big, or the queue full)."""
@@ -51,14 +58,17 @@ class Inbox:
             self.oversize += 1
             return False
         key = (id(via), sender)
+        n = len(data)
         with self._lock:
+            if self._bytes.get(key, 0) + n > QUEUE_BYTES or self._total + n > TOTAL_BYTES:
+                self.overflow += 1
+                return False
             q = self._queues.get(key)
             if q is None:
                 q = self._queues[key] = collections.deque()
-            if len(q) >= QUEUE_LIMIT:
-                self.overflow += 1
-                return False
             q.append((data, via, sender))
+            self._bytes[key] = self._bytes.get(key, 0) + n
+            self._total += n
         return True
 
     @property
@@ -78,9 +88,12 @@ class Inbox:
                     q = self._queues[key]
                     if q:
                         item = q.popleft()
+                        self._bytes[key] -= len(item[0])
+                        self._total -= len(item[0])
                         self._queues.move_to_end(key)  # the next turn is someone else's
                         break
                     del self._queues[key]  # an empty queue: forget the sender
+                    del self._bytes[key]
             if item is None:
                 return
             spent += len(item[0])

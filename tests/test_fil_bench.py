@@ -10,8 +10,8 @@ from benches import load_bench
 pytestmark = [pytest.mark.fil, pytest.mark.slow]
 
 
-def _bench():
-    return load_bench("link")
+def _bench(name: str = "link"):
+    return load_bench(name)
 
 
 def test_bench_link_small(capsys) -> None:
@@ -32,3 +32,15 @@ def test_bench_link_small(capsys) -> None:
     assert len(lines) == len(figs)
     assert all(ln.startswith("bench: ") and " = " in ln for ln in lines)
     assert any(ln.startswith("bench: fleet_samples_lost = 0 samples") for ln in lines)
+
+
+def test_bench_faults_small(capsys) -> None:
+    """bench/faults.py end to end, one round at 30 % loss and one router restart."""
+    bench = _bench("faults")
+    assert bench.main(["--reps", "1", "--loss", "30", "--restarts", "1", "--json"]) == 0
+    figs = json.loads(capsys.readouterr().out)
+    for c in ("params_list", "params_set", "run", "download"):
+        assert figs[f"faults_{c}_wrong_pct_loss30"]["value"] == 0
+        assert figs[f"faults_{c}_s_p50_loss30"]["unit"] == "s"
+    assert 0 < figs["router_reconnect_s"]["value"] < 60
+    assert figs["parse_per_byte_ratio_fd"]["unit"] == "x"

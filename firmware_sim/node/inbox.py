@@ -15,8 +15,9 @@ hurting anyone else (issue 13: one 1 MB put froze the firmware for > 8 s):
 * :meth:`take` stops once it has handed out :data:`BUDGET_BYTES` (at least one
   payload; the loop comes back at once: :attr:`pending` tells it), which bounds the
   parsing done between two ticks to max(BUDGET_BYTES, one payload) x the parser's
-  worst cost per byte (``shared.framing``): about 1 us per byte of crafted input,
-  2-25 ns per byte of plain garbage (``bench/faults.py``).
+  worst cost per byte (``shared.framing``): 0.4 us per byte of crafted input, 2-11 ns
+  per byte of plain garbage (``bench/faults.py``), so at most ~7 ms for one 16 KiB
+  payload of the worst kind.
 """
 
 from __future__ import annotations

@@ -48,6 +48,8 @@ def test_overrides_are_live_only_and_end_back_at_the_store(fwsim) -> None:
         assert rec.meta["params"]["FOPID_KP"] == 86.0 and rec.meta["overrides"] == ["FOPID_KP"]
         vb.param_set("SIM_KEXT", 90e3)  # another station: stored as usual
         assert _stored(fwsim)["SIM_KEXT"] == 90e3
+        # and storing it did not store the live override beside it
+        assert _stored(fwsim)["FOPID_KP"] == pytest.approx(175.6, rel=1e-6)
         with pytest.raises(RejectedError, match="overrides"):
             vb.params_save()  # would store the overrides
         with pytest.raises(RejectedError, match="held by another ground station"):

@@ -93,6 +93,14 @@ class OverrideControl:
         session.stored.pop(name, None)
         return False
 
+    def _store_values(self) -> dict[str, float | int]:
+        """What the store must hold: the live values, overridden names at their stored
+        value (another station's set is stored while overrides are live beside it)."""
+        values = self.params.as_dict()
+        if self.overrides is not None:
+            values.update(self.overrides.stored)
+        return values
+
     def _check_overrides(self, now: float) -> None:
         """Revert the overrides of an owner silent beyond its timeout (a slow task)."""
         session = self.overrides

@@ -94,7 +94,7 @@ class ParamProtocol:
             return
         if any(changed for *_, changed in pending):
             try:
-                self.state.save_params(self.params.as_dict())
+                self.state.save_params(self._store_values())
             except OSError as exc:
                 for name, old, _, _via, changed in reversed(pending):
                     if changed:

@@ -25,14 +25,17 @@ from pathlib import Path
 __all__ = ["atomic_write", "StateDir"]
 
 
-def atomic_write(path: Path, data: bytes, *, sync_dir: bool = True) -> None:
+def atomic_write(path: Path, data: bytes, *, sync_dir: bool = True,
+                 previous: Path | None = None) -> None:
     """Write ``data`` to ``path`` atomically (write, fsync, rename[, fsync dir]).
 
     After return, a kill of the process at any later instant finds the new file
     complete. ``sync_dir`` also makes the rename itself durable against power
     loss at once (otherwise the filesystem's next journal commit does, within
     seconds); it costs a second fsync, so the parameter store, written on every
-    accepted PARAM_SET, skips it and the records keep it.
+    accepted PARAM_SET, skips it and the records keep it. ``previous``: the file being
+    replaced is first renamed there (a kill between the two renames leaves it, and no
+    ``path``).
     """
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -41,6 +44,8 @@ def atomic_write(path: Path, data: bytes, *, sync_dir: bool = True) -> None:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
+        if previous is not None and path.exists():
+            os.replace(path, previous)
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -151,22 +156,8 @@ class StateDir:
         kill between the renames leaves the previous generation, which
         :meth:`load_params` takes (the new values were not acknowledged yet)."""
         doc = {"version": 1, "params": values}
-        data = json.dumps(doc, indent=1, sort_keys=True).encode()
-        fd, tmp = tempfile.mkstemp(prefix=".params.json.", suffix=".tmp", dir=self.root)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(data)
-                fh.flush()
-                os.fsync(fh.fileno())
-            if self.params_path.exists():
-                os.replace(self.params_path, self.previous_path)
-            os.replace(tmp, self.params_path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
-            raise
+        atomic_write(self.params_path, json.dumps(doc, indent=1, sort_keys=True).encode(),
+                     sync_dir=False, previous=self.previous_path)
 
     def record_path(self, record_id: int) -> Path:
         return self.records_dir / f"{int(record_id):06d}.rec"

@@ -14,13 +14,13 @@ import time
 
 import pytest
 import zenoh
+from memory_transport import MemoryTransport
 from waiting import wait_until
 
 from firmware_sim.node import Node
 from firmware_sim.node.inbox import BUDGET_BYTES, QUEUE_BYTES
 from firmware_sim.storage import StateDir
 from shared import wire
-from shared.transport import Transport
 from shared.wire import mavlink
 
 
@@ -52,29 +52,12 @@ def test_a_1mb_payload_of_markers_is_dropped_and_the_firmware_answers_at_once(fw
     print(f"PARAM_REQUEST_READ answered {took * 1e3:.0f} ms after the 1 MB put")
 
 
-class _Loopback(Transport):
-    """An in-memory transport: what the node sends is kept in ``sent``."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.sent: list[bytes] = []
-
-    def send(self, data: bytes, sysid: int | None = None) -> None:
-        self.sent.append(data)
-
-    def close(self) -> None:
-        pass
-
-    def push(self, data: bytes, sender: str | None) -> None:
-        self._deliver(data, None, sender)
-
-
 def test_good_frames_are_answered_after_one_garbage_payload_at_most(tmp_path) -> None:
     """60 garbage payloads (960 kB) from one sender are queued before one good request
     from another: the loop answers the request in its second service at the latest (the
     senders take turns, one payload each), and is woken again for the rest."""
     node = Node(1, StateDir(tmp_path))
-    via = _Loopback()
+    via = MemoryTransport()
     node.add_transport(via)
     crafted = b"\xfe\x00" * 8000  # every other byte a plausible MAVLink 1 header
     for _ in range(60):
@@ -104,7 +87,7 @@ def test_good_frames_are_answered_after_one_garbage_payload_at_most(tmp_path) ->
 
 def test_a_sender_queue_is_bounded_in_bytes_and_the_rest_counted(tmp_path) -> None:
     node = Node(1, StateDir(tmp_path))
-    via = _Loopback()
+    via = MemoryTransport()
     node.add_transport(via)
     chunk = b"\x00" * 16000
     for _ in range(100):  # 1.6 MB from one sender: beyond QUEUE_BYTES
@@ -116,7 +99,7 @@ def test_a_sender_queue_is_bounded_in_bytes_and_the_rest_counted(tmp_path) -> No
 
 def test_oversize_payloads_are_dropped_unread_and_counted(tmp_path) -> None:
     node = Node(1, StateDir(tmp_path))
-    via = _Loopback()
+    via = MemoryTransport()
     node.add_transport(via)
     via.push(b"\x00" * (wire.MAX_INBOUND_PAYLOAD + 1), None)
     via.push(b"\x00" * wire.MAX_INBOUND_PAYLOAD, None)
@@ -150,7 +133,7 @@ def test_a_flood_of_garbage_does_not_starve_a_ground_station(fwsim, link) -> Non
 def test_link_identity_of_a_loopback_sender_reaches_the_resend_key(tmp_path) -> None:
     """The same COMMAND_LONG content from two senders is two requests, not a resend."""
     node = Node(1, StateDir(tmp_path))
-    via = _Loopback()
+    via = MemoryTransport()
     node.add_transport(via)
     mav = wire.new_mav(255, 190)
     cmd = mavlink.MAV_CMD_PREFLIGHT_STORAGE

@@ -9,25 +9,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from memory_transport import MemoryTransport
+
 from firmware_sim.node import Node
 from firmware_sim.storage import StateDir
 from shared import wire
-from shared.transport import Transport
 from shared.wire import mavlink
-
-
-class _Pipe(Transport):
-    """Whole payloads in and out, in memory."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.sent: list[bytes] = []
-
-    def send(self, data: bytes, sysid: int | None = None) -> None:
-        self.sent.append(data)
-
-    def close(self) -> None:
-        pass
 
 
 class _CountingStore(StateDir):
@@ -40,15 +27,15 @@ class _CountingStore(StateDir):
         super().save_params(values)
 
 
-def _node(tmp_path: Path) -> tuple[Node, _Pipe, _CountingStore, object]:
+def _node(tmp_path: Path) -> tuple[Node, MemoryTransport, _CountingStore, object]:
     store = _CountingStore(tmp_path / "state")
     node = Node(1, store)
-    pipe = _Pipe()
+    pipe = MemoryTransport()
     node.add_transport(pipe)
     return node, pipe, store, wire.new_mav(wire.GCS_SYSID, wire.GCS_COMPID)
 
 
-def _answers(pipe: _Pipe) -> list[tuple]:
+def _answers(pipe: MemoryTransport) -> list[tuple]:
     """("PARAM_VALUE", name, value) and ("STATUSTEXT", whole text), in the order sent."""
     reader = wire.FrameReader(wire.new_mav(wire.GCS_SYSID, wire.GCS_COMPID))
     joiner = wire.StatusTextJoiner()

@@ -13,7 +13,8 @@ import pytest
 from ground_station.errors import GcsError
 from ground_station.telemetry import plots
 from ground_station.telemetry.tlog import read_tlog
-from shared import wire
+from shared import events, wire
+from shared.events import Kind
 from shared.records import RECORD_COLUMNS, Record, save_record
 
 M = wire.mavlink
@@ -94,7 +95,10 @@ def test_tlog_figure_carries_the_samples_and_monitor_values(tmp_path):
               for f in wire.pack_samples(0, 1, [r_f, y, r_f - y, np.ones(n)])]
     frames += [M.MAVLink_named_value_float_message(1, b"LEAK_D4", 2e-5),
                M.MAVLink_named_value_float_message(1, b"LEAK_DEL", 55.0),
-               M.MAVLink_statustext_message(4, b"leak alarm raised", 0, 0)]
+               M.MAVLink_statustext_message(
+                   4, events.text(Kind.LEAK_ALARM, detail="leakage suspected").encode(), 0, 0),
+               M.MAVLink_statustext_message(
+                   5, events.text(Kind.LEAK_CLEARED, detail="d4 change +2.0%").encode(), 0, 0)]
     path = tmp_path / "t.tlog"
     with path.open("wb") as fh:
         for i, m in enumerate(frames):
@@ -110,6 +114,7 @@ def test_tlog_figure_carries_the_samples_and_monitor_values(tmp_path):
     # the alarm is marked at its log time (0.5 s after the first message)
     vlines = [ln for ln in ax[3].get_lines() if ln.get_label().startswith("_")]
     assert any(np.allclose(ln.get_xdata(), 0.5) for ln in vlines)
+    assert not any(np.allclose(ln.get_xdata(), 0.6) for ln in vlines)  # its clearing is not one
     twin = next(a for a in ax[4:] if a.get_ylabel() == "d4 change (%)")
     np.testing.assert_allclose(lines_by_label(twin)["LEAK_DEL (%)"].get_ydata(), [55.0])
     out = plots.plot_file(path, tmp_path / "t.png")

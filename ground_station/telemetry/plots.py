@@ -28,6 +28,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ground_station.errors import GcsError  # noqa: E402
+from shared import events, wire  # noqa: E402
 from shared.records import Record, RecordFormatError, load_record  # noqa: E402
 from shared.wire import PROFILES  # noqa: E402
 
@@ -244,9 +245,8 @@ def _alarm_times(items: list) -> list[tuple[float, int]]:
     for item in items:
         if item.msg.get_type() != "STATUSTEXT":
             continue
-        text = item.msg.text
-        text = text.decode(errors="replace") if isinstance(text, bytes) else str(text)
-        if "alarm" in text.lower():
+        event = events.parse(wire.text_field(item.msg.text))
+        if event is not None and event.kind is events.Kind.LEAK_ALARM:  # not its clearing
             out.append((item.t, item.msg.get_srcSystem()))
     return out
 

@@ -19,7 +19,8 @@ with the suffix ``_python``:
 * ``realtime_duration_s``: the ticks the loop ran, in seconds;
 * ``realtime_load_avg``: the machine's 1-minute load average, mean over the run (the box
   is shared: every figure stands beside it);
-* compiled loop only: ``realtime_telemetry_latency_ms_p50`` / ``_p99`` (a sample batch's
+* compiled loop only: ``realtime_tick_busy_mean_us`` / ``_max_us`` (the loop's work per
+  tick, wake-up to done), ``realtime_telemetry_latency_ms_p50`` / ``_p99`` (a sample batch's
   last tick due -> received by the gcs), ``realtime_window_latency_ms_p50`` / ``_p99``
   (a monitor window's end -> its LEAK_D4 received: the path an alarm takes),
   ``realtime_samples_lost``, ``realtime_false_alarms`` (alarms in the healthy run),
@@ -152,6 +153,8 @@ def run_one(loop: str, duration: float, priority: int, spin_us: float) -> dict:
         win = _latencies_ms(watch.windows, t0_ns)
         due = ops[-1][2] - ops[0][1] + 1 if ops else 0  # ticks from the first batch's first
         out.update({
+            "realtime_tick_busy_mean_us": (fig["tick_busy_mean_us"], "us"),
+            "realtime_tick_busy_max_us": (fig["tick_busy_max_us"], "us"),
             "realtime_telemetry_latency_ms_p50": (float(np.percentile(tel, 50)), "ms"),
             "realtime_telemetry_latency_ms_p99": (float(np.percentile(tel, 99)), "ms"),
             "realtime_window_latency_ms_p50": (float(np.percentile(win, 50)), "ms"),

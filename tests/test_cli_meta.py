@@ -47,7 +47,8 @@ def test_unknown_command_is_a_clear_error() -> None:
 def test_fwsim_help() -> None:
     done = _run([*FWSIM, "--help"])
     assert done.returncode == 0, done.stderr
-    for option in ("--state-dir", "--clock", "--sysid", "--mavlink", "--signing-key-file"):
+    for option in ("--state-dir", "--clock", "--sysid", "--mavlink", "--signing-key-file",
+                   "--loop", "--rt-priority", "--rt-spin-us"):
         assert option in done.stdout
 
 
@@ -55,6 +56,17 @@ def test_fwsim_rejects_bad_clock() -> None:
     done = _run([*FWSIM, "--clock", "warp"])
     assert done.returncode == 2
     assert "--clock" in done.stderr
+
+
+@pytest.mark.parametrize(("args", "says"), [
+    (["--rt-priority", "100"], "--rt-priority must be 0 (normal) or 1..99, got 100"),
+    (["--rt-spin-us", "1000"], "--rt-spin-us must be in [0, 1000) us, got 1000.0"),
+    (["--rt-spin-us", "-1"], "--rt-spin-us must be in [0, 1000) us, got -1.0"),
+    (["--loop", "fast"], "--loop: invalid choice"),
+])
+def test_fwsim_refuses_bad_realtime_options(args, says, tmp_path) -> None:
+    done = _run([*FWSIM, "--clock", "realtime", "--state-dir", str(tmp_path), *args])
+    assert done.returncode == 2 and says in done.stderr, done.stderr
 
 
 #: the least each command needs after its name to parse

@@ -16,7 +16,7 @@ Three schedulers, one per ``fwsim --clock / --loop``:
     (:mod:`firmware_sim.rt`), from start to exit, whatever this loop does. This
     loop only moves data: it services the link and the slow tasks, reads what the
     realtime loop wrote (:meth:`Node.operation_pass`) and sleeps until a frame
-    arrives or :data:`REALTIME_PASS` has passed.
+    arrives or :data:`REALTIME_PASS` has passed (20 ms when nothing streams).
 :class:`PythonRealtimeScheduler` (``--clock realtime --loop python``)
     The realtime clock as it was before the compiled loop, kept to measure one
     beside the other (``bench/realtime.py``): tick k of an experiment is due at
@@ -53,7 +53,8 @@ _LOCKSTEP_CHUNK_MAX = 20_000
 #: several chunks' worth in one put; answers to requests go at once. A put costs
 #: 0.05-2 ms of the loop (more while the record's deflate thread runs), a chunk 4 ms
 LOCKSTEP_FLUSH_S = 0.02
-#: s: longest sleep of the realtime Python loop (rings drained at least this often)
+#: s: longest sleep of the realtime Python loop while samples stream or an experiment runs
+#: (rings drained at least this often; otherwise at the idle pace)
 REALTIME_PASS = 0.005
 _IDLE_WAIT = 0.02  # s: longest sleep while idle (slow tasks stay on time)
 _DT = 1e-3
@@ -180,7 +181,10 @@ class RealtimeScheduler(Scheduler):
             node.operation_pass(now)
             node.after_advance()
             node.flush()
-            node.wakeup.wait(REALTIME_PASS)
+            # rows to stream or an experiment to record: drain often; else the rings
+            # hold only windows (one a second) and events: the idle pace does (CPU)
+            busy = node.streams.samples or node.run is not None
+            node.wakeup.wait(REALTIME_PASS if busy else _IDLE_WAIT)
             node.wakeup.clear()
 
     def summary(self) -> dict[str, float]:

@@ -48,6 +48,7 @@ def test_a_lane_that_dies_is_dropped_and_when_none_is_left_the_rest_are_orphans(
 
     fws = [fwsim_factory(sysid=s) for s in (3, 4)]
     with connect(connect=[fw.endpoint for fw in fws], timeout=5.0) as lk:
+        lk.idle_timeout = 3.0  # a dead firmware is given up after 3 s of silence, not 10
         lk.wait_vehicles(2, timeout=20.0)
         vs = [lk.vehicle(s) for s in (3, 4)]
         fleet = Fleet.of(vs)
@@ -74,6 +75,7 @@ def test_without_on_orphan_the_last_link_error_is_raised(fwsim_factory):
 
     fw = fwsim_factory(sysid=5)
     with connect(connect=[fw.endpoint], timeout=5.0) as lk:
+        lk.idle_timeout = 3.0
         fleet = Fleet.of([lk.vehicle(5, timeout=20.0)])
         fw.kill()
         with pytest.raises(LinkError):

@@ -430,6 +430,7 @@ def test_fil_a_firmware_that_dies_is_dropped_and_its_runs_go_to_the_other(fwsim_
             h2.kill()
 
     with connect(connect=[h1.endpoint, h2.endpoint]) as lk:
+        lk.idle_timeout = 3.0  # the killed firmware is given up after 3 s of silence
         lk.wait_vehicles(2, timeout=20.0)
         vehicles = [lk.vehicle(1), lk.vehicle(2)]
         specs = build_matrix(quick=True, cases=["spring_80", "contact"])

@@ -19,7 +19,6 @@ _REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 #: 1 Hz heartbeat losing 30 % of its datagrams misses 15 in a row with p = 1.4e-8
 OVERRIDE_TIMEOUT_S = 15.0
 _ACK_TIMEOUT = 1.0  # s before a command is resent (with confirmation + 1)
-_IDLE_TIMEOUT = 10.0  # s without any progress from the firmware during a long operation
 
 
 
@@ -42,13 +41,15 @@ class CommandClient:
         *params: float,
         progress: Callable[[float], None] | None = None,
         timeout: float | None = None,
-        idle_timeout: float = _IDLE_TIMEOUT,
+        idle_timeout: float | None = None,
     ):
         """Send COMMAND_LONG and wait for its final COMMAND_ACK.
 
         Resent with confirmation + 1 when no ACK comes within 1 s (the firmware
         answers a resend with the command's state instead of running it twice).
-        ``progress(fraction)`` is called for each IN_PROGRESS ack.
+        ``progress(fraction)`` is called for each IN_PROGRESS ack. ``idle_timeout``
+        (default :attr:`Link.idle_timeout`, 10 s) is how long the firmware may be silent
+        before the command gives up.
 
         Raises
         ------
@@ -58,6 +59,8 @@ class CommandClient:
         LinkError
             No ack, or no progress for ``idle_timeout`` s, or beyond ``timeout``.
         """
+        if idle_timeout is None:
+            idle_timeout = self.link.idle_timeout
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         if len(p) != 7:
             raise GcsError(f"COMMAND_LONG takes at most 7 params, got {len(params)}")

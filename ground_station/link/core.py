@@ -105,6 +105,9 @@ class Link:
         self.zenoh_conf = None
         #: seconds :meth:`vehicle` waits when called without a timeout (``--timeout``)
         self.default_timeout = 10.0
+        #: seconds a command (an experiment included) waits without any sign of progress
+        #: from the firmware before it gives up with a LinkError
+        self.idle_timeout = 10.0
         #: clock of the firmware, as the user said (``--clock``); informational
         self.clock = "lockstep"
         self._hb_thread = threading.Thread(target=self._heartbeat_loop, daemon=True,

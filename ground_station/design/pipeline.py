@@ -17,7 +17,7 @@ Steps, every experiment through :class:`runner.ExperimentRunner` (checkpointed u
 9. verification matrix (thesis 6.5, appendix A)                           -> ``verification``
 10. the FTC and its prefilter are uploaded to every firmware; verdicts    -> ``verdicts``
 
-:func:`run_design` returns the JSON-ready dict (design.md keys) and the report data.
+:func:`run_design` returns the JSON-ready dict (docs/contract.md keys) and the report data.
 """
 
 from __future__ import annotations

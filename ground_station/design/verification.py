@@ -187,7 +187,7 @@ def score_record(
     case: VerificationCase, result: ExperimentResult | ExperimentAborted,
     bounds: Bounds | None = None,
 ) -> dict[str, Any]:
-    """One row of ``verification[]`` (design.md keys, plus ``leak``, ``prefilter``,
+    """One row of ``verification[]`` (docs/contract.md keys, plus ``leak``, ``prefilter``,
     ``aborted`` and ``bounds_failed``: ``[]``, ``["upper"]``, ``["lower"]`` or both; None
     if aborted)."""
     row: dict[str, Any] = {

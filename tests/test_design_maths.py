@@ -45,7 +45,7 @@ def test_synthetic_analysis_follows_eqs_6_4_and_6_5():
 
 def test_thesis_tables_6_1_and_6_2_satisfy_the_conventions():
     """The thesis's own numbers: eq. 6.4's sign (d4 fell, delta > 0) and eq. 6.5 squared."""
-    from ground_station.design.thesis import THESIS
+    from ground_station.design.thesis_figures import THESIS
 
     rms = np.array(THESIS["table_6_1_rms_d"])
     delta = 100 * (rms[0] - rms[1:]) / rms[0]

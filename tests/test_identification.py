@@ -21,7 +21,7 @@ from ground_station.design.identification import (
     fit_arx,
     fit_rational,
 )
-from ground_station.design.thesis import THESIS
+from ground_station.design.thesis_figures import THESIS
 from shared.fractional import fopid_freqresp
 
 # the reference plant is built with scipy to_discrete, which warns on its leading zero

@@ -118,7 +118,7 @@ def design_figures(result: dict[str, Any], extra: dict[str, Any]) -> dict[str, t
         ax.plot([m["esyn"] for m in faulty], [m["beta"] for m in faulty], "s-", label="ours")
         th = result.get("thesis", {}).get("table_6_2_beta")
         if th:
-            from ground_station.design.thesis import ESYN
+            from ground_station.design.thesis_figures import ESYN
 
             ax.plot(ESYN[1:], th[1:], "k^--", label="thesis")
             ax.legend(fontsize=7)

@@ -23,7 +23,7 @@ from ground_station.design.runner import (
     ExperimentSpec,
     InProcessLane,
 )
-from ground_station.design.thesis import ROUTH_REALISATION, THESIS
+from ground_station.design.thesis_figures import ROUTH_REALISATION, THESIS
 from ground_station.metrics import ENCODER_RESOLUTION_M
 
 __all__ = [

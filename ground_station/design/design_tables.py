@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from ground_station.design.thesis import ESYN
+from ground_station.design.thesis_figures import ESYN
 
 __all__ = ["Table", "all_tables", "verdict_table", "ift_table", "reference_table",
            "table_6_1", "table_6_2", "table_6_3", "prefilter_table", "margins_table",

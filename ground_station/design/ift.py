@@ -64,6 +64,7 @@ from ground_station.design.runner import (
     ExperimentResult,
     ExperimentSpec,
 )
+from shared import thesis
 
 __all__ = [
     "THESIS_RHO0",
@@ -87,14 +88,14 @@ __all__ = [
 ]
 
 #: thesis eq. 5.53 / 6.7: the start of the base design and of every mode's
-THESIS_RHO0 = (35.0, 45.0, 55.0, 0.65, 0.25)
+THESIS_RHO0 = thesis.IFT_START
 #: admissible design ranges (lower, upper) per parameter: gains non-negative, orders
 #: inside (0, 1) where Oustaloup's approximation is meant to be used
 RHO_BOUNDS = np.array(
     [[0.0, 5000.0], [0.0, 20000.0], [0.0, 5000.0], [0.02, 0.98], [0.02, 0.98]]
 )
 #: m/V of the ``effort`` cost: 1/Kp of the thesis's base design (175.6 V/m)
-U_SCALE = 1.0 / 175.6
+U_SCALE = 1.0 / thesis.FOPID_BASE[0]
 #: the cost's variants (eq. 5.45 first)
 COSTS = ("thesis", "effort")
 #: damping after the first failed trial, relative to diag(R)

@@ -42,7 +42,7 @@ from ground_station.design.runner import (
     gain_params,
     prefilter_params,
 )
-from ground_station.design.thesis import THESIS
+from ground_station.design.thesis_figures import THESIS
 from ground_station.design.verdicts import verdicts
 from ground_station.errors import GcsError
 

@@ -45,6 +45,7 @@ import numpy as np
 from scipy import optimize, signal
 
 from ground_station.design import lti
+from shared import thesis
 
 __all__ = [
     "Bounds",
@@ -60,7 +61,7 @@ __all__ = [
 ]
 
 #: thesis eq. 6.18: 2.4 (s + 25) / ((s + 5)(s + 12))
-THESIS_PREFILTER = (2.4, (25.0,), (5.0, 12.0))
+THESIS_PREFILTER = thesis.PREFILTER_FTC
 
 _ORDERS = ((0, 1), (0, 2), (1, 2), (1, 3), (2, 3), (2, 4), (3, 4))
 

@@ -29,4 +29,5 @@ are pure; :func:`run_study` is the thin runner over one
 from shared.lazy_exports import reexport
 
 # the submodules' names, imported on first use (numpy, rich... only when needed)
-__getattr__, __dir__ = reexport(__name__, ("analysis", "config", "report", "runner", "thesis"))
+__getattr__, __dir__ = reexport(__name__, ("analysis", "config", "report", "runner",
+                                          "thesis_tables"))

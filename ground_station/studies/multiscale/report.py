@@ -15,7 +15,7 @@ import numpy as np
 from ground_station.analysis.pipeline import MEASURES
 from ground_station.studies.multiscale.analysis import StudyResult
 from ground_station.studies.multiscale.config import THESIS_LEVELS_LPM
-from ground_station.studies.multiscale.thesis import (
+from ground_station.studies.multiscale.thesis_tables import (
     THESIS_NOTES,
     THESIS_TABLE_4_3,
     THESIS_TABLE_4_4,

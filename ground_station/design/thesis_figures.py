@@ -1,13 +1,16 @@
 """The thesis's figures the design is set beside, read from its text (Maddahi, ch. 5-6, app. B).
 
-Units as the thesis prints them: RMS values in m (Tables 6.1, 6.2), gains in the
-firmware's units (V/m ...), J in m^2 (as our J; Table 5.2 gives no unit). Every number
-here is quoted from the thesis; none is ours.
+The controllers and prefilters are :mod:`shared.thesis`'s (their one copy); the tables
+around them are here. Units as the thesis prints them: RMS values in m (Tables 6.1,
+6.2), gains in the firmware's units (V/m ...), J in m^2 (as our J; Table 5.2 gives no
+unit). Every number here is quoted from the thesis; none is ours.
 """
 
 from __future__ import annotations
 
 from typing import Any
+
+from shared import thesis
 
 __all__ = ["THESIS", "ESYN", "ROUTH_REALISATION"]
 
@@ -17,11 +20,11 @@ ESYN = (0.0, 5.0, 10.0, 20.0, 30.0, 40.0, 50.0, 65.0)
 THESIS: dict[str, Any] = {
     # Table 5.2: IFT iterations of the base design (iteration 2 is the design, eq. 5.54)
     "table_5_2": [
-        {"rho": [35.0, 45.0, 55.0, 0.65, 0.25], "J": 2.24e-7},
-        {"rho": [175.6, 106.6, 169.4, 0.651, 0.168], "J": 6.51e-8},
+        {"rho": list(thesis.IFT_START), "J": 2.24e-7},
+        {"rho": list(thesis.FOPID_BASE), "J": 6.51e-8},
         {"rho": [780.4, 686.8, 593.8, 0.654, 0.089], "J": 1.52e-5},
     ],
-    "ift_base_rho": [175.6, 106.6, 169.4, 0.651, 0.168],
+    "ift_base_rho": list(thesis.FOPID_BASE),
     "ift_base_J": 6.51e-8,
     "ift_best_iteration": 2,
     # Table 6.1: RMS of d1..d5 (m) per mode and delta % (eq. 6.4), modes as ESYN
@@ -52,20 +55,21 @@ THESIS: dict[str, Any] = {
     # Table 6.3: alpha_s and [Kp, Ki, Kd, lambda, mu] per mode (base first)
     "table_6_3_alpha_s": [0.02, 1.21, 1.72, 3.42, 6.39, 10.27, 15.50, 25.44],
     "table_6_3_rho": [
-        [175.6, 106.6, 169.4, 0.651, 0.168],
+        list(thesis.FOPID_BASE),
         [63.9, 353.6, 68.7, 0.692, 0.154],
         [56.7, 362.2, 64.3, 0.713, 0.154],
         [46.2, 507.9, 58.8, 0.739, 0.151],
         [39.2, 606.7, 55.4, 0.738, 0.154],
         [35.9, 729.7, 53.5, 0.764, 0.153],
         [34.2, 849.1, 51.8, 0.804, 0.146],
-        [32.7, 1161.4, 50.3, 0.859, 0.142],
+        list(thesis.FTC_ESYN_65),
     ],
     # eq. 6.8 (= A.1) and eq. A.2
-    "ftc_rho": [175.6, 1161.4, 169.4, 0.859, 0.168],
-    "c65_rho": [32.7, 1161.4, 50.3, 0.859, 0.142],
+    "ftc_rho": list(thesis.FTC),
+    "c65_rho": list(thesis.FTC_ESYN_65),
     # eq. 6.18
-    "prefilter": {"k": 2.4, "zeros": [25.0], "poles": [5.0, 12.0]},
+    "prefilter": {"k": thesis.PREFILTER_FTC[0], "zeros": list(thesis.PREFILTER_FTC[1]),
+                  "poles": list(thesis.PREFILTER_FTC[2])},
     # 6.4: what the bounds are stated to be
     "bounds": {"upper_settling_s": 0.29, "upper_overshoot_pct": 2.0,
                "lower_settling_s": 0.98, "lower_overshoot_pct": 0.0},

@@ -7,8 +7,9 @@ data, and prints the table of the issue (signal, choices, results, literature,
 nolds).
 
 Every generator is deterministic: maps iterate from fixed starts, noise comes from
-``numpy.random.default_rng(seed)``, and the Lorenz system is integrated by
-``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-10, atol 1e-10) on a fixed time grid.
+``numpy.random.default_rng(seed)``, and the Lorenz system is integrated by a
+fixed-step RK4 in plain Python floats (:func:`lorenz_x`: the same samples on every
+machine and library version).
 
 Literature values used by the tests (``LITERATURE``):
 
@@ -33,7 +34,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 LITERATURE = {
     "henon": {"D2": 1.22, "lambda1": 0.419},
@@ -67,20 +67,40 @@ def logistic(n: int, burn: int = 1000, v0: float = 0.3) -> np.ndarray:
     return out
 
 
-def _lorenz_rhs(_t: float, s: np.ndarray) -> list[float]:
-    x, y, z = s
-    return [10.0 * (y - x), x * (28.0 - z) - y, x * y - 8.0 / 3.0 * z]
+def lorenz_x(n: int, dt: float, burn_time: float = 20.0,
+             start: tuple[float, float, float] = (1.0, 1.0, 20.0),
+             step: float = 1e-3) -> np.ndarray:
+    """x of the Lorenz system sampled every ``dt``: classical RK4 with a fixed ``step``.
 
+    Plain Python floats on purpose: a chaotic trajectory amplifies any rounding
+    difference by e^(0.9 t), so after the 20 time units of burn-in an adaptive
+    library integrator's samples depend on its version (scipy 1.17's DOP853 gives
+    another trajectory than earlier ones). IEEE 754 double arithmetic without
+    fused multiply-adds gives these samples bit for bit on every machine. RK4 at
+    1e-3 time units is far inside the attractor's scales (local error ~1e-15).
+    """
+    every = round(dt / step)
+    if every < 1 or abs(every * step - dt) > 1e-12 * dt:
+        raise ValueError(f"dt {dt} must be a whole number of RK4 steps of {step}")
+    h = step
+    x, y, z = start
 
-def lorenz_x(n: int, dt: float, burn_time: float = 20.0) -> np.ndarray:
-    """x of the Lorenz system sampled every ``dt`` (tight-tolerance DOP853)."""
-    t_end = burn_time + (n - 1) * dt
-    t_eval = burn_time + dt * np.arange(n)
-    sol = solve_ivp(_lorenz_rhs, (0.0, t_end), [1.0, 1.0, 20.0], method="DOP853",
-                    t_eval=t_eval, rtol=1e-10, atol=1e-10)
-    if not sol.success:  # pragma: no cover - the integrator does not fail on Lorenz
-        raise RuntimeError(sol.message)
-    return sol.y[0]
+    def rhs(x: float, y: float, z: float) -> tuple[float, float, float]:
+        return 10.0 * (y - x), x * (28.0 - z) - y, x * y - 8.0 / 3.0 * z
+
+    burn = round(burn_time / h)
+    out = np.empty(n)
+    for i in range(burn + (n - 1) * every + 1):
+        if i >= burn and (i - burn) % every == 0:
+            out[(i - burn) // every] = x
+        k1 = rhs(x, y, z)
+        k2 = rhs(x + 0.5 * h * k1[0], y + 0.5 * h * k1[1], z + 0.5 * h * k1[2])
+        k3 = rhs(x + 0.5 * h * k2[0], y + 0.5 * h * k2[1], z + 0.5 * h * k2[2])
+        k4 = rhs(x + h * k3[0], y + h * k3[1], z + h * k3[2])
+        x += h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+        y += h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+        z += h / 6.0 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+    return out
 
 
 def noisy_sine(n: int, period: float, noise: float = 0.01, seed: int = 0) -> np.ndarray:

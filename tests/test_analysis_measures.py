@@ -32,6 +32,7 @@ from ground_station.analysis import (
 )
 from ground_station.analysis.correlation import default_radii
 from ground_station.analysis.embedding import nearest_neighbours
+from ground_station.analysis.lyapunov import mid_rise
 from ground_station.analysis.variance_fractal import dyadic_steps
 from ground_station.errors import GcsError
 from ground_station.wavelets import multilevel_rms
@@ -260,13 +261,40 @@ def test_lorenz_lyapunov_is_fitted_mid_rise():
 
     x = lorenz_x(5000, 0.01)
     res = max_lyapunov(x, 3, 17, fs=100.0, theiler=150)
-    # followed to the plateau, fitted between 20 % and 70 % of the rise (0.906 1/s)
+    # followed to the plateau, fitted between 30 % and 80 % of the rise (a flow; 0.906 1/s)
     assert res.plateau_step > 300 and res.steps[-1] > res.plateau_step
     assert 10 < res.fit.lo < res.fit.hi < res.plateau_step
     assert res.lambda_per_s == pytest.approx(0.906, rel=0.2)
     # the former fit (4 m lag steps from step 1) is well off
     early = max_lyapunov(x, 3, 17, fs=100.0, theiler=150, fit_steps=(1, 12))
     assert early.lambda_per_s > 1.3
+
+
+@pytest.mark.slow
+def test_lorenz_lyapunov_is_unbiased_over_trajectories_at_a_fine_rate():
+    # One 40-time-unit record is one draw: its lambda_1 scatters by about 10-20 %.
+    # Over trajectories from random starts the flow window must not be biased: the
+    # median lies within 10 % of 0.906; the map window (20-70 %), which starts
+    # inside the flow's steep transient, lies 20 % high on the same curves.
+    from analysis_signals import lorenz_x
+
+    rng = np.random.default_rng(3)
+    flow, early = [], []
+    for _ in range(5):
+        start = tuple(float(v) for v in rng.uniform([-10, -10, 10], [10, 10, 40]))
+        x = lorenz_x(40000, 0.001, start=start)
+        res = max_lyapunov(x, 3, 168, fs=1000.0, theiler=780, max_steps=10000)
+        flow.append(res.lambda_per_s)
+        a, b, _ = mid_rise(res.divergence, res.plateau_step, 0.2, 0.7)
+        early.append(1000.0 * np.polyfit(res.steps[a:b], res.divergence[a:b], 1)[0])
+        assert "flow window" in res.reason
+    assert np.median(flow) == pytest.approx(0.906, rel=0.10), flow
+    assert np.median(early) > 1.15 * 0.906, early
+
+
+def test_lyapunov_rejects_a_bad_rise_window(hen):
+    with pytest.raises(AnalysisError, match="rise_window"):
+        max_lyapunov(hen, 2, 1, rise_window=(0.7, 0.2))
 
 
 def test_quantised_series_keep_their_answers():

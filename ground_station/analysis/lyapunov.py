@@ -13,9 +13,23 @@ separation turning into the unstable direction) and the plateau (the
 separation as large as the attractor). The pairs are followed until that
 plateau: until the curve, past its knee (:func:`_plateau_step`), has run half
 as long again as it took to rise. The fit then runs over the
-mid-rise stretch, from ``20 %`` to ``70 %`` of the way from the curve's lowest
-point after step 0 up to its plateau (Rosenstein et al. 1993 fit "the linear
-region"; the thesis its "middle values of k"). A curve that rises by less than
+mid-rise stretch, a fixed share of the way from the curve's lowest point after
+step 0 up to its plateau (Rosenstein et al. 1993 fit "the linear region"; the
+thesis its "middle values of k"): ``20 %`` to ``70 %`` for a map (delay of one
+sample), ``30 %`` to ``80 %`` for a sampled flow (delay above one sample).
+
+Why two windows (measured on 12 Lorenz trajectories from random starts at each
+of dt 0.01 and 0.001, the CLI's own lag and m, and on the Henon and logistic
+maps): a flow's curve first rises steeper than lambda_1 while the separation of
+the delay vectors, which spans an embedding window of the trajectory, turns
+into the unstable direction (local slope 1.5-2.6 per time unit over the first
+0.2-0.75 time units of Lorenz, against 0.906 later). Fitted from 20 % of the rise
+that transient biases lambda_1 high: median 1.02 and 1.17 over the trajectories,
+6 and 3 of 12 within 20 %; from 30 % to 80 %, medians 0.89 and 0.96, 11 and 10
+of 12 within 20 %. A map's separation is aligned after an iteration or two and
+its curve is straight from the first steps to the knee, where the top of a
+later window already bends: Henon 0.401 fitted over 20-70 %, 0.367 over 30-80 %
+(0.419 per iteration). A curve that rises by less than
 ``min_rise`` nats never leaves its noise: no exponential divergence, and no
 value is given (a periodic signal, a fixed point, or a negative exponent).
 """
@@ -36,7 +50,12 @@ from ground_station.analysis._common import (
 )
 from ground_station.analysis.embedding import delay_embed, nearest_neighbours
 
-__all__ = ["LyapunovResult", "max_lyapunov", "mid_rise"]
+__all__ = ["FLOW_RISE_WINDOW", "MAP_RISE_WINDOW", "LyapunovResult", "max_lyapunov",
+           "mid_rise"]
+
+#: Shares of the divergence curve's rise fitted for lambda_1 (module docstring: why).
+MAP_RISE_WINDOW = (0.2, 0.7)
+FLOW_RISE_WINDOW = (0.3, 0.8)
 
 
 @dataclass(frozen=True)
@@ -142,6 +161,7 @@ def max_lyapunov(
     fit_steps: tuple[int, int] | None = None,
     max_points: int = 3000,
     min_rise: float = 1.0,
+    rise_window: tuple[float, float] | None = None,
 ) -> LyapunovResult:
     """Maximal Lyapunov exponent (Rosenstein et al. 1993; thesis eq. 4.23).
 
@@ -165,12 +185,21 @@ def max_lyapunov(
         Reference points beyond this many are thinned evenly.
     min_rise : float
         Fewest nats the curve must rise for a value to be given.
+    rise_window : (float, float), optional
+        Shares of the rise between which the slope is fitted; default
+        :data:`MAP_RISE_WINDOW` for ``lag == 1``, else :data:`FLOW_RISE_WINDOW`
+        (module docstring: why).
     """
     x = as_series(x, min_length=50)
     dim = check_positive_int(dim, "dim")
     lag = check_positive_int(lag, "lag")
     check_rate(fs)
     theiler = dim * lag if theiler is None else int(theiler)
+    if rise_window is None:
+        rise_window = MAP_RISE_WINDOW if lag == 1 else FLOW_RISE_WINDOW
+    window = (float(rise_window[0]), float(rise_window[1]))
+    if not 0.0 <= window[0] < window[1] <= 1.0:
+        raise AnalysisError(f"rise_window {rise_window} must be shares 0 <= lo < hi <= 1")
     Y = np.ascontiguousarray(delay_embed(x, dim, lag))
     if max_steps is None:
         max_steps = Y.shape[0] // 4
@@ -207,14 +236,16 @@ def max_lyapunov(
     if plateau < 4:
         a, b, rise = 1, min(div.size, 4), float(div[plateau] - div[1:].min())
     else:
-        a, b, rise = mid_rise(div, plateau)
+        a, b, rise = mid_rise(div, plateau, *window)
     fit = fit_line(steps.astype(float), div, a, min(b, div.size), "step i", "<ln d(i)>")
     if rise < min_rise or plateau < 4:
         reason = (f"the divergence rises only {rise:.2f} nats (at least {min_rise} needed) "
                   "before levelling off: no exponential divergence above the noise (a periodic "
                   "or quasi-periodic signal, a fixed point, or lambda1 <= 0)")
         return LyapunovResult(steps, div, fit, None, None, int(j.size), rise, plateau, reason)
-    reason = (f"slope of the mid-rise stretch, steps {fit.lo}..{fit.hi - 1} (20-70 % of a "
-              f"{rise:.2f}-nat rise; plateau from step {plateau})")
+    kind = "map" if lag == 1 else "flow"
+    reason = (f"slope of the mid-rise stretch, steps {fit.lo}..{fit.hi - 1} "
+              f"({window[0]:.0%}-{window[1]:.0%} of a {rise:.2f}-nat rise, the {kind} window; "
+              f"plateau from step {plateau})")
     return LyapunovResult(steps, div, fit, fit.slope, fit.slope * fs, int(j.size), rise,
                           plateau, reason)

@@ -223,6 +223,19 @@ def test_timing_counts_every_tick(driven):
     assert t["tick_busy_mean_us"] > 0 and t["tick_busy_max_us"] >= t["tick_busy_mean_us"]
 
 
+def test_no_jitter_percentile_exceeds_the_largest_lateness():
+    # seen under load: every late tick in the 1.1-1.2 ms bin, the worst 1167 us; the
+    # bin's upper edge (1200 us) was reported as the p99, above the max
+    loop = RealtimeLoop(ParamStore().as_dict(), priority=0)  # not started: the test writes
+    loop.bufs.hist[L.HIST_FINE + 1] = 500  # 1100-1200 us
+    loop.bufs.idx[L.I_LATE_MAX] = 1_167_287  # ns
+    t = loop.timing()
+    assert t["realtime_jitter_max_us"] == pytest.approx(1167.287)
+    assert t["realtime_jitter_p50_us"] == t["realtime_jitter_p99_us"] == pytest.approx(1167.287)
+    loop.bufs.hist[5] = 100_000  # most ticks 5-6 us late: the p50 is that bin's edge
+    assert loop.timing()["realtime_jitter_p50_us"] == 6.0
+
+
 def _write_samples(loop: RealtimeLoop, first_tick: int, n: int, rid: int = 0,
                    j0: int = 0) -> None:
     """Rows as the kernel writes them, into the loop's real samples ring (loop not started):

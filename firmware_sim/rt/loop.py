@@ -352,10 +352,13 @@ class RealtimeLoop:
         b = self.bufs
         ticks = int(b.idx[L.I_TICK])
         hist = b.hist.copy()
+        late_max_us = int(b.idx[L.I_LATE_MAX]) / 1e3
+        # a bin's upper edge can lie above every lateness in it (coarse bins are
+        # 100 us wide): no percentile exceeds the largest lateness measured
         return {
-            "realtime_jitter_p50_us": _hist_percentile(hist, 50),
-            "realtime_jitter_p99_us": _hist_percentile(hist, 99),
-            "realtime_jitter_max_us": int(b.idx[L.I_LATE_MAX]) / 1e3,
+            "realtime_jitter_p50_us": min(_hist_percentile(hist, 50), late_max_us),
+            "realtime_jitter_p99_us": min(_hist_percentile(hist, 99), late_max_us),
+            "realtime_jitter_max_us": late_max_us,
             "realtime_missed_ticks": int(b.idx[L.I_MISSED]),
             "realtime_ticks": ticks,
             "tick_busy_max_us": int(b.idx[L.I_BUSY_MAX]) / 1e3,

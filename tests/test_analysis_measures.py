@@ -292,6 +292,12 @@ def test_lorenz_lyapunov_is_unbiased_over_trajectories_at_a_fine_rate():
     assert np.median(early) > 1.15 * 0.906, early
 
 
+def test_lyapunov_says_which_rise_window_it_fitted(hen):
+    assert "the map window" in max_lyapunov(hen, 2, 1).reason
+    given = max_lyapunov(hen, 2, 1, rise_window=(0.3, 0.8))
+    assert "30%-80%" in given.reason and "the given window" in given.reason
+
+
 def test_lyapunov_rejects_a_bad_rise_window(hen):
     with pytest.raises(AnalysisError, match="rise_window"):
         max_lyapunov(hen, 2, 1, rise_window=(0.7, 0.2))

@@ -195,6 +195,8 @@ def max_lyapunov(
     lag = check_positive_int(lag, "lag")
     check_rate(fs)
     theiler = dim * lag if theiler is None else int(theiler)
+    kind = "the given window" if rise_window is not None else (
+        "the map window" if lag == 1 else "the flow window")
     if rise_window is None:
         rise_window = MAP_RISE_WINDOW if lag == 1 else FLOW_RISE_WINDOW
     window = (float(rise_window[0]), float(rise_window[1]))
@@ -243,9 +245,8 @@ def max_lyapunov(
                   "before levelling off: no exponential divergence above the noise (a periodic "
                   "or quasi-periodic signal, a fixed point, or lambda1 <= 0)")
         return LyapunovResult(steps, div, fit, None, None, int(j.size), rise, plateau, reason)
-    kind = "map" if lag == 1 else "flow"
     reason = (f"slope of the mid-rise stretch, steps {fit.lo}..{fit.hi - 1} "
-              f"({window[0]:.0%}-{window[1]:.0%} of a {rise:.2f}-nat rise, the {kind} window; "
+              f"({window[0]:.0%}-{window[1]:.0%} of a {rise:.2f}-nat rise, {kind}; "
               f"plateau from step {plateau})")
     return LyapunovResult(steps, div, fit, fit.slope, fit.slope * fs, int(j.size), rise,
                           plateau, reason)

@@ -30,6 +30,7 @@ from ground_station.analysis import (
     variance_fractal_dimension,
     wavelet_rms,
 )
+from ground_station.analysis._common import fit_line
 from ground_station.analysis.correlation import default_radii
 from ground_station.analysis.embedding import nearest_neighbours
 from ground_station.analysis.lyapunov import mid_rise
@@ -286,7 +287,8 @@ def test_lorenz_lyapunov_is_unbiased_over_trajectories_at_a_fine_rate():
         res = max_lyapunov(x, 3, 168, fs=1000.0, theiler=780, max_steps=10000)
         flow.append(res.lambda_per_s)
         a, b, _ = mid_rise(res.divergence, res.plateau_step, 0.2, 0.7)
-        early.append(1000.0 * np.polyfit(res.steps[a:b], res.divergence[a:b], 1)[0])
+        early.append(1000.0 * fit_line(res.steps.astype(float), res.divergence, a, b,
+                                       "step i", "<ln d(i)>").slope)
         assert "flow window" in res.reason
     assert np.median(flow) == pytest.approx(0.906, rel=0.10), flow
     assert np.median(early) > 1.15 * 0.906, early

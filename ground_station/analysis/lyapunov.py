@@ -195,10 +195,12 @@ def max_lyapunov(
     lag = check_positive_int(lag, "lag")
     check_rate(fs)
     theiler = dim * lag if theiler is None else int(theiler)
-    kind = "the given window" if rise_window is not None else (
-        "the map window" if lag == 1 else "the flow window")
     if rise_window is None:
-        rise_window = MAP_RISE_WINDOW if lag == 1 else FLOW_RISE_WINDOW
+        is_map = lag == 1
+        rise_window = MAP_RISE_WINDOW if is_map else FLOW_RISE_WINDOW
+        kind = "the map window" if is_map else "the flow window"
+    else:
+        kind = "the given window"
     window = (float(rise_window[0]), float(rise_window[1]))
     if not 0.0 <= window[0] < window[1] <= 1.0:
         raise AnalysisError(f"rise_window {rise_window} must be shares 0 <= lo < hi <= 1")
